@@ -1,0 +1,1 @@
+"""Pure camera / ground geometry (torch, batched, differentiable). No mmdet3d imports."""

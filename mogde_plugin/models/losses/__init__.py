@@ -1,0 +1,1 @@
+"""mogde_plugin.models.losses."""
