@@ -2,39 +2,25 @@
 # KITTI frames (demo/data/kitti). Inherits mmdet3d's published config and changes only:
 #   - DLANeck without deformable convolution (DCN's CPU kernel is ~10x slower; DESIGN.md §6),
 #   - 320x96 input (stride-4 output 80x24) instead of 1280x384,
-#   - data on demo/data/kitti, a short schedule, the CPU-correct KITTI metric.
-_base_ = ['mmdet3d::smoke/smoke_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d.py']
-
-custom_imports = dict(imports=['mogde_plugin'], allow_failed_imports=False)
+#   - no flip / shift-scale augmentation (a few frames, a few iterations),
+#   - data on demo/data/kitti, a short schedule.
+_base_ = ['./smoke_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d.py']
 
 data_root = 'demo/data/kitti/'
 img_scale = (320, 96)
-backend_args = None
 
-model = dict(neck=dict(use_dcn=False))
+# no ImageNet download on a machine without internet: DLA-34 starts from random weights
+model = dict(backbone=dict(init_cfg=None), neck=dict(use_dcn=False))
+env_cfg = dict(dist_cfg=dict(backend='gloo'))
 
 train_pipeline = [
-    dict(type='LoadImageFromFileMono3D', backend_args=backend_args),
-    dict(
-        type='LoadAnnotations3D',
-        with_bbox=True,
-        with_label=True,
-        with_attr_label=False,
-        with_bbox_3d=True,
-        with_label_3d=True,
-        with_bbox_depth=True),
-    dict(type='AffineResize', img_scale=img_scale, down_ratio=4),
-    dict(
-        type='Pack3DDetInputs',
-        keys=[
-            'img', 'gt_bboxes', 'gt_bboxes_labels', 'gt_bboxes_3d', 'gt_labels_3d', 'centers_2d',
-            'depths'
-        ]),
+    dict(p, img_scale=img_scale) if p['type'] == 'AffineResize' else p
+    for p in _base_.train_pipeline
+    if p['type'] not in ('RandomFlip3D', 'RandomShiftScale')  # deterministic few-frame runs
 ]
 test_pipeline = [
-    dict(type='LoadImageFromFileMono3D', backend_args=backend_args),
-    dict(type='AffineResize', img_scale=img_scale, down_ratio=4),
-    dict(type='Pack3DDetInputs', keys=['img']),
+    dict(p, img_scale=img_scale) if p['type'] == 'AffineResize' else p
+    for p in _base_.test_pipeline
 ]
 
 train_dataloader = dict(
@@ -48,7 +34,7 @@ val_dataloader = dict(
     dataset=dict(data_root=data_root, ann_file='kitti_infos_val.pkl', pipeline=test_pipeline))
 test_dataloader = val_dataloader
 
-val_evaluator = dict(type='MoGDEKittiMetric', ann_file=data_root + 'kitti_infos_val.pkl')
+val_evaluator = dict(ann_file=data_root + 'kitti_infos_val.pkl')
 test_evaluator = val_evaluator
 
 max_epochs = 2

@@ -1,1 +1,2 @@
-"""Registered modules; importing this package registers them."""
+"""KITTI infos with ground pose, and pose-aware transforms (registered in mmdet3d's TRANSFORMS)."""
+from . import transforms  # noqa: F401

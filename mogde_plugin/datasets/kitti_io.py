@@ -134,9 +134,7 @@ def _parse_floats(path: Path, line: int, tokens: Sequence[str], what: str) -> Li
     return values
 
 
-def read_calib_file(
-    path: PathLike, required: Sequence[str] = CALIB_KEYS
-) -> Dict[str, np.ndarray]:
+def read_calib_file(path: PathLike, required: Sequence[str] = CALIB_KEYS) -> Dict[str, np.ndarray]:
     """Read a KITTI object calibration file.
 
     Args:
@@ -163,9 +161,7 @@ def read_calib_file(
         key, sep, rest = text.partition(':')
         key = key.strip()
         if not sep or not key or ' ' in key:
-            raise KittiFormatError(
-                path, f'expected "KEY: v1 v2 ...", got {text[:40]!r}', lineno
-            )
+            raise KittiFormatError(path, f'expected "KEY: v1 v2 ...", got {text[:40]!r}', lineno)
         if key in calib:
             raise KittiFormatError(path, f'key {key!r} appears twice', lineno)
         values = _parse_floats(path, lineno, rest.split(), key)
@@ -236,8 +232,9 @@ def read_label_file(path: PathLike) -> List[Dict[str, Any]]:
         dims = np.asarray(values[7:10], dtype=np.float64)
         if obj_type != 'DontCare' and np.any(dims <= 0):
             raise KittiFormatError(
-                path, f'{obj_type} has a non-positive dimension (h w l = '
-                f'{" ".join(fields[8:11])})', lineno
+                path,
+                f'{obj_type} has a non-positive dimension (h w l = {" ".join(fields[8:11])})',
+                lineno,
             )
         obj: Dict[str, Any] = dict(
             type=obj_type,

@@ -12,6 +12,9 @@ horizon-like line ``K^-T n`` (one 3-vector per camera), never through per-pixel 
 Where invalid (``n . r <= 0``: on or above the horizon) the depth is ``+inf`` (the ray never
 meets the ground); ``1 / z = (n . r) / EL`` is then clamped to 0, continuous through the
 horizon. Gradients are finite everywhere (the invalid branch does not depend on the inputs).
+The same formula is the general ray-plane intersection: for a negative EL (the camera below
+the plane, which only happens for badly fitted planes) the valid rays are those with
+``n . r < 0``; in general valid means ``z = EL / (n . r) > 0``.
 
 The network-friendly encoding (paper eq. 4, generalised to any pose) is a virtual-stereo
 disparity ``d = ReLU(f_y^2 B (n . r) / (f_y EL + b))``; at zero pose
@@ -107,7 +110,9 @@ def ground_ray_dot(K: Tensor, normal: Tensor, uv: Tensor) -> Tensor:
 
 
 def _depth_from_dot(dot: Tensor, cam_height: Tensor) -> tuple[Tensor, Tensor]:
-    valid = dot > 0
+    # z = EL / (n . r) is the ray-plane intersection; it is in front of the camera where z > 0,
+    # i.e. n . r > 0 for a camera above the ground (EL > 0; n . r < 0 if EL < 0).
+    valid = dot * cam_height > 0
     safe = torch.where(valid, dot, torch.ones_like(dot))
     depth = torch.where(valid, cam_height / safe, torch.full_like(dot, float('inf')))
     return depth, valid
@@ -124,7 +129,8 @@ def ground_depth_at(K: Tensor, normal: Tensor, cam_height: Tensor | float, uv: T
         uv: ``(..., N, 2)`` pixels ``(u, v)``.
 
     Returns:
-        depth: ``(..., N)``, ``+inf`` where the ray does not meet the ground (``n . r <= 0``).
+        depth: ``(..., N)``, ``+inf`` where the ray does not meet the ground in front of the
+        camera (``n . r <= 0`` for ``EL > 0``).
     """
     dot = ground_ray_dot(K, normal, uv)
     h = as_tensor(cam_height, dot)
@@ -134,7 +140,8 @@ def ground_depth_at(K: Tensor, normal: Tensor, cam_height: Tensor | float, uv: T
 def _map_dot(K: Tensor, normal: Tensor, size: tuple[int, int], stride: int) -> Tensor:
     if K.ndim != 3 or normal.ndim != 2:
         raise ValueError(
-            f'expected K (B, 3, 3) and normal (B, 3), got {tuple(K.shape)} and {tuple(normal.shape)}'
+            'ground_depth_map / ground_disparity_map: expected K (B, 3, 3) and normal (B, 3), '
+            f'got {tuple(K.shape)} and {tuple(normal.shape)}'
         )
     h, w = size
     uv = pixel_centres(h, w, stride, dtype=K.dtype, device=K.device).reshape(1, h * w, 2)

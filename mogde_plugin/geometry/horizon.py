@@ -102,8 +102,9 @@ def pose_from_horizon_vp(horizon: Tensor, vp: Tensor, K: Tensor) -> tuple[Tensor
       slope of the horizon is ``dv/du = f_y tan r / (f_x cos p)``). The horizon's offset
       ``l2`` is not used.
 
-    The result is always self-consistent: the horizon of the returned pose is the line through
-    the given vp with the given slope, and its vp has the given row. Every step is a smooth
+    The result is always self-consistent (its vp lies on its horizon), whatever the inputs: its
+    horizon has the given slope and its vp the given elevation (for a zero-skew K the given
+    row; its column is the model's, ``c_x``, since the pose has no yaw). Every step is a smooth
     function (solve, atan2), so gradients flow to both inputs; it is singular only for a
     degenerate horizon (``l0 = l1 = 0``) or a vp at infinity (``f_z = 0``).
 

@@ -1,0 +1,392 @@
+"""KITTI info conversion on real kitti_mini frames, checked against the label files, mmdet3d's
+own converter (tools/ shipped in mmdet3d's ``.mim``), KittiDataset with the stock mono3d
+pipeline, KittiMetric, and broken copies of the files."""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import shutil
+import sys
+from pathlib import Path
+from typing import Any, Dict
+
+import cv2
+import mmdet3d
+import mmengine
+import numpy as np
+import pytest
+from mmdet3d.registry import DATASETS, METRICS
+from mmdet3d.structures import Box3DMode
+from mmdet3d.utils import register_all_modules
+from mmengine.config import Config
+
+from mogde_plugin.datasets.kitti_converter import (
+    LidarGroundConfig,
+    PoseLimits,
+    create_kitti_infos,
+    estimate_ground_pose,
+    get_frame_info,
+)
+from mogde_plugin.datasets.kitti_io import (
+    KittiFormatError,
+    KittiMissingFileError,
+    read_calib_file,
+)
+
+MINI = Path('/work/shared/kitti_mini')
+MIM = Path(mmdet3d.__file__).parent / '.mim'
+#: frames with LiDAR (000008: 6 cars; 000217: 5 cars, 2 cyclists) and without (000010: 8 cars
+#: and a pedestrian -> 'objects'; 000013: one car -> 'nominal'; 000038: 11 cars).
+TRAIN_IDS = ['000008', '000010', '000013']
+VAL_IDS = ['000217', '000038']
+LIDAR_IDS = {'000008', '000217'}
+DIRS = {'image_2': 'png', 'calib': 'txt', 'label_2': 'txt', 'velodyne': 'bin', 'planes': 'txt'}
+
+
+def _make_root(root: Path, train: list[str], val: list[str], copy: bool = False) -> Path:
+    """A KITTI root of symlinks (or copies) to kitti_mini files, with ImageSets."""
+    for sub, ext in DIRS.items():
+        (root / 'training' / sub).mkdir(parents=True, exist_ok=True)
+        for frame in train + val:
+            src = MINI / 'training' / sub / f'{frame}.{ext}'
+            if src.is_file():
+                dst = root / 'training' / sub / src.name
+                shutil.copy(src, dst) if copy else dst.symlink_to(src)
+    (root / 'ImageSets').mkdir(exist_ok=True)
+    (root / 'ImageSets' / 'train.txt').write_text('\n'.join(train) + '\n')
+    (root / 'ImageSets' / 'val.txt').write_text('\n'.join(val) + '\n')
+    return root
+
+
+def _label_lines(frame: str) -> list[list[str]]:
+    text = (MINI / 'training' / 'label_2' / f'{frame}.txt').read_text()
+    return [ln.split() for ln in text.splitlines() if ln.strip()]
+
+
+def _frame_table() -> Dict[str, Dict[str, str]]:
+    with open(MINI / 'frame_info.tsv') as f:
+        return {row['frame']: row for row in csv.DictReader(f, delimiter='\t')}
+
+
+@pytest.fixture(scope='module')
+def converted(tmp_path_factory: pytest.TempPathFactory) -> Dict[str, Any]:
+    register_all_modules()
+    root = _make_root(tmp_path_factory.mktemp('kitti'), TRAIN_IDS, VAL_IDS)
+    out = root / 'infos'
+    written = create_kitti_infos(root, out, progress=False)
+    return dict(root=root, written=written, **{s: mmengine.load(p) for s, p in written.items()})
+
+
+def _by_frame(converted: Dict[str, Any]) -> Dict[str, dict]:
+    return {f'{i["sample_idx"]:06d}': i for i in converted['trainval']['data_list']}
+
+
+def test_splits_and_metainfo(converted: Dict[str, Any]) -> None:
+    assert set(converted['written']) == {'train', 'val', 'trainval'}
+    ids = lambda s: [f'{i["sample_idx"]:06d}' for i in converted[s]['data_list']]  # noqa: E731
+    assert ids('train') == TRAIN_IDS and ids('val') == VAL_IDS
+    assert ids('trainval') == TRAIN_IDS + VAL_IDS  # no trainval.txt: train + val, as mmdet3d
+    meta = converted['train']['metainfo']
+    assert meta['dataset'] == 'kitti' and meta['info_version'] == '1.1'
+    assert meta['categories']['Car'] == 2 and meta['categories']['DontCare'] == -1
+
+
+def test_instances_equal_label_files(converted: Dict[str, Any]) -> None:
+    for frame, info in _by_frame(converted).items():
+        lines = _label_lines(frame)
+        assert len(info['instances']) == len(lines)
+        for inst, f in zip(info['instances'], lines):
+            h, w, length = map(float, f[8:11])
+            x, y, z, ry = map(float, f[11:15])
+            assert inst['bbox_3d'] == [x, y, z, length, h, w, ry]  # camera frame, l h w
+            assert inst['bbox'] == [float(v) for v in f[4:8]]
+            assert inst['truncated'] == float(f[1]) and inst['occluded'] == int(f[2])
+            assert inst['alpha'] == float(f[3])
+            if f[0] == 'DontCare':
+                assert inst['bbox_label'] == -1 and inst['num_lidar_pts'] == -1
+            else:
+                assert inst['bbox_label'] == inst['bbox_label_3d'] >= 0
+                if frame not in LIDAR_IDS:
+                    assert inst['num_lidar_pts'] == -1
+            # projected gravity centre, by hand: P2 @ (x, y - h/2, z, 1)
+            p2 = np.array(info['images']['CAM2']['cam2img'])
+            uvw = p2[:3] @ np.array([x, y - h / 2, z, 1.0])
+            if f[0] != 'DontCare':
+                np.testing.assert_allclose(inst['center_2d'], uvw[:2] / uvw[2], rtol=1e-6)
+                assert inst['depth'] == pytest.approx(uvw[2], rel=1e-6)
+
+
+def test_cam_instances_and_image_size(converted: Dict[str, Any]) -> None:
+    table = _frame_table()
+    for frame, info in _by_frame(converted).items():
+        cam = info['images']['CAM2']
+        img = cv2.imread(str(MINI / 'training' / 'image_2' / f'{frame}.png'))
+        assert (cam['height'], cam['width']) == img.shape[:2]
+        assert cam['img_path'] == f'{frame}.png'
+        cars = [c for c in info['cam_instances']['CAM2'] if c['bbox_label'] == 2]
+        assert len(cars) == int(table[frame]['n_car'])
+        care = [f for f in _label_lines(frame) if f[0] != 'DontCare']
+        assert len(info['cam_instances']['CAM2']) == len(care)  # all in front of the camera
+
+
+def test_lidar2cam_maps_label_centres_back(converted: Dict[str, Any]) -> None:
+    """KittiDataset's LiDAR-frame boxes, taken back with lidar2cam, give the labels again."""
+    for frame, info in _by_frame(converted).items():
+        calib = read_calib_file(MINI / 'training' / 'calib' / f'{frame}.txt')
+        rect = np.eye(4)
+        rect[:3, :3] = calib['R0_rect']
+        velo = np.eye(4)
+        velo[:3] = calib['Tr_velo_to_cam']
+        np.testing.assert_allclose(info['images']['CAM2']['lidar2cam'], rect @ velo, atol=1e-6)
+    ds = DATASETS.build(
+        dict(
+            type='KittiDataset',
+            data_root=str(converted['root']),
+            ann_file=str(converted['written']['trainval']),
+            data_prefix=dict(img='training/image_2'),
+            modality=dict(use_lidar=False, use_camera=True),
+            load_type='fov_image_based',
+            box_type_3d='LiDAR',
+            test_mode=True,
+        )
+    )
+    for i in range(len(ds)):
+        info = ds.get_data_info(i)
+        frame = Path(info['img_path']).stem
+        lidar = info['eval_ann_info']['gt_bboxes_3d']
+        lidar2cam = np.array(info['lidar2cam'])
+        labels = [f for f in _label_lines(frame) if f[0] != 'DontCare']  # file order is kept
+        # bottom centres in the LiDAR frame -> camera frame, by hand
+        bottoms = lidar.bottom_center.numpy().astype(np.float64)
+        cam_pts = bottoms @ lidar2cam[:3, :3].T + lidar2cam[:3, 3]
+        np.testing.assert_allclose(cam_pts, [list(map(float, f[11:14])) for f in labels], atol=1e-4)
+        back = lidar.convert_to(Box3DMode.CAM, lidar2cam).tensor.numpy()
+        lhw = [[float(f[10]), float(f[8]), float(f[9])] for f in labels]
+        np.testing.assert_allclose(back[:, 3:6], lhw, atol=1e-5)
+        np.testing.assert_allclose(back[:, 6], [float(f[14]) for f in labels], atol=1e-4)
+
+
+def _stock_mono3d(converted: Dict[str, Any], split: str, train: bool) -> Any:
+    cfg = Config.fromfile(str(MIM / 'configs/_base_/datasets/kitti-mono3d.py'))
+    dcfg = (cfg.train_dataloader if train else cfg.val_dataloader).dataset
+    dcfg.data_root = str(converted['root'])
+    dcfg.ann_file = str(converted['written'][split])
+    return DATASETS.build(dcfg)
+
+
+def test_stock_mono3d_pipeline_loads(converted: Dict[str, Any]) -> None:
+    table = _frame_table()
+    ds = _stock_mono3d(converted, 'trainval', train=True)
+    assert len(ds) == 5
+    for i in range(len(ds)):
+        sample = ds[i]['data_samples']
+        frame = Path(sample.img_path).stem
+        labels = sample.gt_instances_3d.labels_3d.tolist()
+        assert labels.count(2) == int(table[frame]['n_car'])  # classes Pedestrian, Cyclist, Car
+        assert labels.count(0) == int(table[frame]['n_ped'])
+        assert len(sample.gt_instances.bboxes) == len(labels)
+        assert len(sample.gt_instances_3d.depths) == len(labels)
+    val = _stock_mono3d(converted, 'val', train=False)
+    assert Path(val[0]['data_samples'].img_path).stem == VAL_IDS[0]
+
+
+def test_kitti_metric_reads_infos(converted: Dict[str, Any]) -> None:
+    metric = METRICS.build(dict(type='KittiMetric', ann_file=str(converted['written']['val'])))
+    infos = metric.convert_annos_to_kitti_annos(mmengine.load(converted['written']['val']))
+    for frame, info in zip(VAL_IDS, infos):
+        annos, lines = info['kitti_annos'], _label_lines(frame)
+        assert list(annos['name']) == [f[0] for f in lines]
+        np.testing.assert_array_equal(
+            annos['location'], [list(map(float, f[11:14])) for f in lines]
+        )
+        lhw = [[float(f[10]), float(f[8]), float(f[9])] for f in lines]
+        np.testing.assert_array_equal(annos['dimensions'], lhw)
+        np.testing.assert_array_equal(annos['rotation_y'], [float(f[14]) for f in lines])
+
+
+def _normalise(x: Any) -> Any:
+    """Nested structure with numpy scalars turned into Python numbers (for == comparison)."""
+    if isinstance(x, dict):
+        return {k: _normalise(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_normalise(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+def test_equals_mmdet3d_own_converter(tmp_path: Path, converted: Dict[str, Any]) -> None:
+    """mmdet3d's tools/create_data.py kitti steps (needs LiDAR for every frame) on 2 frames."""
+    root = _make_root(tmp_path / 'kitti', ['000008'], ['000217'])
+    (root / 'ImageSets' / 'test.txt').write_text('')
+    sys.path.insert(0, str(MIM))
+    try:
+        from tools.dataset_converters import kitti_converter as mm_kitti
+        from tools.dataset_converters.update_infos_to_v2 import update_pkl_infos
+    finally:
+        sys.path.remove(str(MIM))
+        for name in [m for m in sys.modules if m == 'tools' or m.startswith('tools.')]:
+            del sys.modules[name]  # leave no 'tools' package behind for other tests
+    (root / 'v1').mkdir()
+    (root / 'v2').mkdir()
+    mm_kitti.create_kitti_info_file(str(root), 'kitti', with_plane=True, save_path=root / 'v1')
+    update_pkl_infos(
+        'kitti', out_dir=str(root / 'v2'), pkl_path=str(root / 'v1/kitti_infos_val.pkl')
+    )
+    ref = mmengine.load(root / 'v2' / 'kitti_infos_val.pkl')
+    ours = create_kitti_infos(root, root / 'ours', splits=['val'], with_plane=True, progress=False)
+    mine = mmengine.load(ours['val'])
+    assert mine['metainfo']['categories'] == ref['metainfo']['categories']
+    (got,), (want,) = mine['data_list'], ref['data_list']
+    assert got.pop('ground_pose')['source'] == 'lidar'
+    assert _normalise(got) == _normalise(want)
+
+
+def test_ground_pose_sources_and_consistency(converted: Dict[str, Any]) -> None:
+    frames = _by_frame(converted)
+    expected = {'000008': 'lidar', '000217': 'lidar', '000010': 'objects', '000013': 'nominal'}
+    for frame, source in expected.items():
+        assert frames[frame]['ground_pose']['source'] == source
+    for info in frames.values():
+        g = info['ground_pose']
+        a, b, c, d = g['plane']
+        assert (
+            b < 0 and math.isclose(a * a + b * b + c * c, 1.0) and d == pytest.approx(g['height'])
+        )
+        # conventions: n = -(a, b, c) points down; pitch = atan2(n_z, n_y), roll = atan2(-n_x, ..)
+        assert g['pitch'] == pytest.approx(math.degrees(math.atan2(-c, -b)), abs=1e-9)
+        assert g['roll'] == pytest.approx(math.degrees(math.atan2(a, math.hypot(b, c))), abs=1e-9)
+    assert frames['000013']['ground_pose'] == dict(
+        pitch=0.0, roll=0.0, height=1.65, plane=[0.0, -1.0, 0.0, 1.65], source='nominal'
+    )
+    # objects: the total-least-squares plane of the bottom centres (SVD as reference)
+    lines = [f for f in _label_lines('000010') if f[0] != 'DontCare']
+    bottoms = np.array([list(map(float, f[11:14])) for f in lines])
+    normal = np.linalg.svd(bottoms - bottoms.mean(0))[2][2]
+    normal *= -np.sign(normal[1])
+    plane = frames['000010']['ground_pose']['plane']
+    np.testing.assert_allclose(plane[:3], normal, atol=1e-9)
+    assert plane[3] == pytest.approx(-normal @ bottoms.mean(0), abs=1e-9)
+    # lidar: agrees with the third-party planes files (docs/pose_labels.md has the table)
+    for frame in LIDAR_IDS:
+        ref = np.loadtxt(MINI / 'training' / 'planes' / f'{frame}.txt', skiprows=3)
+        ref = ref / np.linalg.norm(ref[:3])
+        got = np.array(frames[frame]['ground_pose']['plane'])
+        assert math.degrees(math.acos(abs(got[:3] @ ref[:3]))) < 1.5
+        assert abs(got[3] - ref[3]) < 0.1
+
+
+def _tilted_objects(roll_deg: float) -> list[dict]:
+    """Three objects on a plane rolled by roll_deg, 1.65 m below the camera."""
+    r = math.radians(roll_deg)
+    out = []
+    for x, z in [(-6.0, 10.0), (5.0, 15.0), (0.0, 30.0)]:
+        y = (1.65 + math.sin(r) * x) / math.cos(r)  # n . X = EL, n = (-sin r, cos r, 0)
+        out.append(dict(type='Car', location=np.array([x, y, z])))
+    return out
+
+
+def test_sanity_fallbacks(caplog: pytest.LogCaptureFixture) -> None:
+    calib = read_calib_file(MINI / 'training' / 'calib' / '000008.txt')
+    good = estimate_ground_pose(_tilted_objects(3.0))
+    assert good['source'] == 'objects' and good['roll'] == pytest.approx(3.0)
+    assert good['height'] == pytest.approx(1.65)
+    with caplog.at_level(logging.WARNING):
+        steep = estimate_ground_pose(_tilted_objects(14.0), frame='X1')
+    assert steep['source'] == 'nominal'
+    assert 'X1' in caplog.text and '|roll| = 14.00 > 10.0 deg' in caplog.text
+    # a LiDAR "ground" 2.9 m below the camera (above the limit) falls back to the objects plane
+    rng = np.random.default_rng(0)
+    rect = np.stack([rng.uniform(-10, 10, 3000), np.full(3000, 2.9), rng.uniform(2, 35, 3000)], 1)
+    lidar2cam = np.eye(4)
+    lidar2cam[:3, :3] = calib['R0_rect']
+    velo = np.eye(4)
+    velo[:3] = calib['Tr_velo_to_cam']
+    lidar2cam = lidar2cam @ velo
+    pts = (np.c_[rect, np.ones(3000)] @ np.linalg.inv(lidar2cam).T)[:, :4].astype(np.float32)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        pose = estimate_ground_pose(_tilted_objects(3.0), calib, pts, frame='X2')
+    assert pose['source'] == 'objects' and 'height 2.900 m outside 1.0-2.5 m' in caplog.text
+    relaxed = estimate_ground_pose(None, calib, pts, limits=PoseLimits(max_height=3.0))
+    assert relaxed['source'] == 'lidar' and relaxed['height'] == pytest.approx(2.9, abs=1e-4)
+    few = estimate_ground_pose(None, calib, pts[:50], lidar_config=LidarGroundConfig())
+    assert few['source'] == 'nominal'
+
+
+def _broken_root(tmp_path: Path) -> Path:
+    return _make_root(tmp_path / 'kitti', ['000013'], ['000010'], copy=True)
+
+
+def test_corrupted_calib_names_file_and_line(tmp_path: Path) -> None:
+    root = _broken_root(tmp_path)
+    calib = root / 'training' / 'calib' / '000010.txt'
+    lines = calib.read_text().splitlines()
+    lines[2] = lines[2].rsplit(' ', 1)[0]  # P2 with 11 values
+    calib.write_text('\n'.join(lines) + '\n')
+    with pytest.raises(KittiFormatError, match=r'000010\.txt, line 3: P2 needs 12 values, got 11'):
+        create_kitti_infos(root, tmp_path / 'out', progress=False)
+
+
+def test_corrupted_label_names_file_and_line(tmp_path: Path) -> None:
+    root = _broken_root(tmp_path)
+    label = root / 'training' / 'label_2' / '000010.txt'
+    lines = label.read_text().splitlines()
+    lines[1] = lines[1].replace(lines[1].split()[5], 'abc', 1)
+    label.write_text('\n'.join(lines) + '\n')
+    with pytest.raises(KittiFormatError) as exc:
+        get_frame_info(root, '000010')
+    assert str(label) in str(exc.value) and 'line 2' in str(exc.value)
+    assert "'abc' is not a number" in str(exc.value)
+
+
+def test_missing_image_and_cli_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    root = _broken_root(tmp_path)
+    image = root / 'training' / 'image_2' / '000013.png'
+    image.unlink()
+    with pytest.raises(KittiMissingFileError) as exc:
+        create_kitti_infos(root, tmp_path / 'out', progress=False)
+    assert str(image) in str(exc.value) and 'image not found' in str(exc.value)
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'tools'))
+    try:
+        from create_kitti_infos import main
+    finally:
+        sys.path.pop(0)
+    assert main(['--root', str(root), '--out-dir', str(tmp_path / 'out')]) == 1
+    assert str(image) in capsys.readouterr().err
+
+
+def test_test_split_and_parallel_workers(tmp_path: Path, converted: Dict[str, Any]) -> None:
+    root = _make_root(tmp_path / 'kitti', ['000013'], ['000008'])
+    test_dir = root / 'testing'
+    for sub in ('image_2', 'calib'):
+        (test_dir / sub).mkdir(parents=True)
+        src = root / 'training' / sub / f'000013.{DIRS[sub]}'
+        (test_dir / sub / src.name).symlink_to(src.resolve())
+    (root / 'ImageSets' / 'test.txt').write_text('000013\n')
+    written = create_kitti_infos(root, root / 'out', workers=2)
+    assert set(written) == {'train', 'val', 'trainval', 'test'}
+    (test_info,) = mmengine.load(written['test'])['data_list']
+    assert test_info['instances'] == [] and test_info['cam_instances'] == {'CAM2': []}
+    assert test_info['ground_pose']['source'] == 'nominal'
+    # the parallel run gives the same infos as the serial module fixture
+    (par,) = mmengine.load(written['val'])['data_list']
+    assert _normalise(par) == _normalise(_by_frame(converted)['000008'])
+    ds = DATASETS.build(
+        dict(
+            type='KittiDataset',
+            data_root=str(root),
+            ann_file=str(written['test']),
+            data_prefix=dict(img='testing/image_2'),
+            modality=dict(use_lidar=False, use_camera=True),
+            load_type='fov_image_based',
+            box_type_3d='Camera',
+            test_mode=True,
+            pipeline=[dict(type='LoadImageFromFileMono3D')],
+        )
+    )
+    assert ds[0]['img'].shape[:2] == (test_info['images']['CAM2']['height'], 1242)
