@@ -259,7 +259,35 @@ def _worker(spec: Dict[str, Any]) -> Dict[str, Any]:
         out = full()
     peak_after = _rss_peak()
     del out
-    return dict(peak_delta=peak_after - before, valid=peak_after > peak_before)
+    gc.collect()
+    return dict(
+        peak_delta=peak_after - before,
+        valid=peak_after > peak_before,
+        tensor_peak=_tensor_peak(full),
+    )
+
+
+def _tensor_peak(fn: Callable[[], Any]) -> int:
+    """Peak bytes of live CPU tensors during ``fn()`` beyond those alive when it starts, from
+    the torch profiler's memory timeline (allocations and frees of every tensor, in time order;
+    independent of the allocator, of fragmentation and of threads)."""
+    import tempfile
+
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(
+        activities=[ProfilerActivity.CPU], profile_memory=True, record_shapes=True, with_stack=True
+    ) as prof:
+        with torch.no_grad():
+            out = fn()
+        del out
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, 'timeline.json')
+        prof.export_memory_timeline(path, device='cpu')
+        with open(path) as f:
+            _, sizes = json.load(f)
+    totals = [sum(row) for row in sizes]
+    return max(totals) - totals[0] if totals else 0
 
 
 def _measure_memory(spec: Dict[str, Any]) -> Dict[str, Any]:

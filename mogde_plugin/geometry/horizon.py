@@ -27,7 +27,7 @@ import torch
 from torch import Tensor
 
 from ._compat import as_tensor, numpy_compatible, solve3
-from .pose import pose_to_rotation
+from .pose import normal_to_pose, pose_to_rotation
 
 __all__ = [
     'horizon_line',
@@ -146,8 +146,6 @@ def pose_from_horizon(horizon: Tensor, K: Tensor) -> tuple[Tensor, Tensor, Tenso
     Returns:
         (pitch ``(...)``, roll ``(...)``, A ``(..., 3, 3)``).
     """
-    from .pose import normal_to_pose
-
     _check_k(K, 'pose_from_horizon')
     n = (K.transpose(-1, -2) @ horizon[..., :, None])[..., 0]
     pitch, roll = normal_to_pose(n)

@@ -28,10 +28,11 @@ __all__ = [
 
 
 def _pair(pitch: Any, roll: Any) -> tuple[Tensor, Tensor]:
-    ref = pitch if isinstance(pitch, Tensor) else roll if isinstance(roll, Tensor) else None
-    p = as_tensor(pitch, ref if isinstance(ref, Tensor) and ref.is_floating_point() else None)
-    r = as_tensor(roll, p)
-    return torch.broadcast_tensors(p, r)
+    """Both angles as floating tensors (a Python number takes the other's dtype / device)."""
+    if isinstance(roll, Tensor) and roll.is_floating_point() and not isinstance(pitch, Tensor):
+        pitch = as_tensor(pitch, roll)
+    p = as_tensor(pitch)
+    return torch.broadcast_tensors(p, as_tensor(roll, p))
 
 
 @numpy_compatible

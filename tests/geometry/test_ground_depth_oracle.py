@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mogde_plugin.datasets.kitti_io import KittiFormatError, read_label_file
+
 REPO = Path(__file__).resolve().parents[2]
 KITTI_LABELS = Path('/work/shared/kitti_labels')
 KITTI_MINI = Path('/work/shared/kitti_mini/training')
@@ -43,7 +45,7 @@ def test_reproduces_design_table_on_all_kitti_labels(capsys: pytest.CaptureFixtu
 
 def test_leave_one_out_equals_separate_fits_on_real_frames() -> None:
     frames = [
-        oracle.parse_label_text(p.read_text(), str(p))
+        oracle.car_bottom_centres(read_label_file(p))
         for p in sorted((KITTI_MINI / 'label_2').glob('*.txt'))
     ]
     frames = [f for f in frames if len(f)]
@@ -96,7 +98,21 @@ def test_hand_made_frames_with_calib_dir(tmp_path: Path) -> None:
 
 def test_bad_label_file_names_the_file(tmp_path: Path) -> None:
     (tmp_path / '000001.txt').write_text('Car 0.0 0 0.0 1 2 3\n')
-    with pytest.raises(ValueError, match='000001.txt:1'):
+    with pytest.raises(KittiFormatError, match='000001.txt'):
         oracle.collect(tmp_path, None, None)
     with pytest.raises(FileNotFoundError, match='not a directory'):
         oracle.collect(tmp_path / 'missing', None, None)
+
+
+def test_bad_member_of_an_archive_names_the_archive(tmp_path: Path) -> None:
+    import tarfile
+
+    src = tmp_path / 'src' / 'training' / 'label_2'
+    src.mkdir(parents=True)
+    (src / '000007.txt').write_text('Car 0.00 0 0.0 0 0 10 10 1.5 1.6 3.9 1.0 1.7 x 0.1\n')
+    archive_dir = tmp_path / 'labels'
+    archive_dir.mkdir()
+    with tarfile.open(archive_dir / 'labels.tar.gz', 'w:gz') as tar:
+        tar.add(tmp_path / 'src' / 'training', arcname='training')
+    with pytest.raises(KittiFormatError, match=r'labels\.tar\.gz:training/label_2/000007\.txt'):
+        oracle.collect(archive_dir, None, None)

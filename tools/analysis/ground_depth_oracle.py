@@ -34,7 +34,9 @@ Usage::
         --calib-dir data/kitti/training/calib
 
 ``--label-dir`` is a directory of ``NNNNNN.txt`` label files, or one holding a ``.tar.gz`` /
-``.tgz`` archive of them (read in memory, members ``*/label_2/*.txt`` or ``*.txt``).
+``.tgz`` archive of them (unpacked to a temporary directory; every ``*.txt`` member is a label
+file). Files are read with ``mogde_plugin.datasets.kitti_io`` (strict: a malformed file raises
+an error naming it).
 """
 
 from __future__ import annotations
@@ -43,7 +45,9 @@ import argparse
 import json
 import sys
 import tarfile
+import tempfile
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +57,11 @@ REPO = Path(__file__).resolve().parents[2]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from mogde_plugin.datasets.kitti_io import (  # noqa: E402
+    KittiFormatError,
+    read_calib_file,
+    read_label_file,
+)
 from mogde_plugin.geometry.camera import project_points  # noqa: E402
 from mogde_plugin.geometry.ground_depth import ground_depth_at  # noqa: E402
 from mogde_plugin.geometry.plane import DegeneratePlaneError, fit_plane_lstsq  # noqa: E402
@@ -73,82 +82,47 @@ BINS = ((0, 10), (10, 20), (20, 30), (30, 40), (40, 50), (50, 80))
 
 
 # --------------------------------------------------------------------------------------------
-# Minimal KITTI readers (the package's datasets.kitti_io did not exist when this was written).
-# --------------------------------------------------------------------------------------------
-def parse_label_text(text: str, source: str) -> np.ndarray:
-    """Bottom centres ``(M, 3)`` of the ``Car`` objects of one label_2 file's text.
-
-    Args:
-        text: file contents (15 or 16 whitespace-separated fields per line).
-        source: file name used in error messages.
-
-    Returns:
-        ``(M, 3)`` float64 locations (x, y, z) in rectified camera coordinates.
-
-    Raises:
-        ValueError: a line with too few fields or a non-numeric location.
-    """
-    out = []
-    for k, line in enumerate(text.splitlines(), start=1):
-        fields = line.split()
-        if not fields:
-            continue
-        if len(fields) < 15:
-            raise ValueError(f'{source}:{k}: expected >= 15 fields, got {len(fields)}: {line!r}')
-        if fields[0] != 'Car':
-            continue
-        try:
-            out.append([float(v) for v in fields[11:14]])
-        except ValueError as err:
-            raise ValueError(f'{source}:{k}: bad location {fields[11:14]}') from err
-    return np.asarray(out, dtype=np.float64).reshape(-1, 3)
+def car_bottom_centres(objects: list[dict]) -> np.ndarray:
+    """``(M, 3)`` locations (bottom centres) of the ``Car`` objects of ``read_label_file``."""
+    locs = [o['location'] for o in objects if o['type'] == 'Car']
+    return np.asarray(locs, dtype=np.float64).reshape(-1, 3)
 
 
 def read_p2(path: Path) -> np.ndarray:
-    """``P2`` (3, 4) from a KITTI calib file.
+    """``P2`` (3, 4) of a KITTI calib file (``read_calib_file``; only P2 is required)."""
+    return read_calib_file(path, required=('P2',))['P2']
+
+
+@contextmanager
+def label_files(label_dir: Path) -> Iterator[list[tuple[str, Path, str]]]:
+    """The label files of ``label_dir`` as ``(frame_id, path, name for messages)``, sorted.
+
+    A directory without ``*.txt`` files but with ``.tar.gz`` / ``.tgz`` archives is unpacked
+    into a temporary directory for the duration of the context.
 
     Raises:
-        ValueError: no ``P2:`` line with 12 numbers.
-    """
-    for line in path.read_text().splitlines():
-        if line.startswith('P2:'):
-            vals = line.split()[1:]
-            if len(vals) != 12:
-                raise ValueError(f'{path}: P2 has {len(vals)} values, expected 12')
-            return np.asarray([float(v) for v in vals], dtype=np.float64).reshape(3, 4)
-    raise ValueError(f'{path}: no P2 line')
-
-
-def iter_label_files(label_dir: Path) -> Iterator[tuple[str, str]]:
-    """Yield ``(frame_id, text)`` for every label file, sorted by frame id.
-
-    Raises:
-        FileNotFoundError: the directory holds neither .txt label files nor a .tar.gz of them.
+        FileNotFoundError: not a directory, or neither label files nor an archive in it.
     """
     if not label_dir.is_dir():
         raise FileNotFoundError(f'--label-dir {label_dir}: not a directory')
     files = sorted(label_dir.glob('*.txt'))
     if files:
-        for f in files:
-            yield f.stem, f.read_text()
+        yield [(f.stem, f, str(f)) for f in files]
         return
     archives = sorted(label_dir.glob('*.tar.gz')) + sorted(label_dir.glob('*.tgz'))
     if not archives:
         raise FileNotFoundError(f'--label-dir {label_dir}: no *.txt label files and no .tar.gz')
-    for archive in archives:
-        texts: dict[str, str] = {}
-        with tarfile.open(archive, 'r:gz') as tar:
-            for m in tar:  # sequential: random access into a gzip stream re-decompresses it
-                if not (m.isfile() and m.name.endswith('.txt')):
-                    continue
-                fh = tar.extractfile(m)
-                if fh is None:
-                    raise ValueError(f'{archive}: cannot read member {m.name}')
-                texts[Path(m.name).stem] = fh.read().decode()
-        yield from sorted(texts.items())
+    with tempfile.TemporaryDirectory() as tmp:
+        out = []
+        for k, archive in enumerate(archives):
+            dest = Path(tmp) / str(k)
+            with tarfile.open(archive, 'r:gz') as tar:
+                members = [m for m in tar.getmembers() if m.isfile() and m.name.endswith('.txt')]
+                tar.extractall(dest, members=members, filter='data')
+            out += [(Path(m.name).stem, dest / m.name, f'{archive}:{m.name}') for m in members]
+        yield sorted(out)
 
 
-# --------------------------------------------------------------------------------------------
 def leave_one_out_planes(frames: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """For every bottom centre, the ground plane fitted to the OTHER ones of its frame.
 
@@ -195,16 +169,24 @@ def collect(label_dir: Path, calib: Path | None, calib_dir: Path | None) -> dict
     Returns:
         dict of arrays over all Car labels: ``loc (L, 3)``, ``K (L, 3, 3)``,
         ``plane (L, 4)`` (NaN where no plane), ``has_plane (L,)`` bool.
+
+    Raises:
+        KittiFormatError / KittiMissingFileError: a malformed or missing label / calib file.
+        ValueError: no Car label at all.
     """
     fixed = read_p2(calib) if calib is not None else KITTI_P2_000000
     frames, Ks = [], []
-    for frame, text in iter_label_files(label_dir):
-        loc = parse_label_text(text, f'{label_dir}/{frame}.txt')
-        if not len(loc):
-            continue
-        P2 = read_p2(calib_dir / f'{frame}.txt') if calib_dir is not None else fixed
-        frames.append(loc)
-        Ks.append(np.repeat(P2[None, :, :3], len(loc), axis=0))
+    with label_files(label_dir) as files:
+        for frame, path, name in files:
+            try:
+                loc = car_bottom_centres(read_label_file(path))
+            except KittiFormatError as err:  # name the archive member, not the temporary copy
+                raise KittiFormatError(name, err.problem, err.line) from None
+            if not len(loc):
+                continue
+            P2 = read_p2(calib_dir / f'{frame}.txt') if calib_dir is not None else fixed
+            frames.append(loc)
+            Ks.append(np.repeat(P2[None, :, :3], len(loc), axis=0))
     if not frames:
         raise ValueError(f'--label-dir {label_dir}: no Car labels found')
     planes, ok = leave_one_out_planes(frames)

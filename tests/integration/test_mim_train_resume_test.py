@@ -1,0 +1,89 @@
+"""`mim train` / `--resume` / `mim test` round trip on the embedded KITTI frames.
+
+Real mmdet3d tools (through openmim), real files, real checkpoints under torch >= 2.6: the
+package's checkpoint allow-list (mogde_plugin.utils.checkpoint) is what makes the resume and
+the test steps load their checkpoints.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+DEMO = ROOT / 'demo' / 'data' / 'kitti'
+CONFIG = ROOT / 'configs' / 'mogde' / 'mogde_smoke_dla34_nodcn_kitti-mini-cpu.py'
+
+pytestmark = pytest.mark.slow
+
+
+def _mim() -> list[str]:
+    exe = shutil.which('mim')
+    if exe is None:
+        raise RuntimeError('openmim is not installed (tools/install.sh installs it)')
+    return [exe]
+
+
+def _run(args: list[str], cwd: Path) -> str:
+    env = dict(os.environ, PYTHONWARNINGS='ignore', OMP_NUM_THREADS='2')
+    res = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
+    out = res.stdout + res.stderr
+    assert res.returncode == 0, f'{" ".join(args)} failed:\n{out[-6000:]}'
+    return out
+
+
+@pytest.fixture(scope='module')
+def data_root(tmp_path_factory) -> Path:
+    """The embedded frames with freshly converted infos, in a temp folder."""
+    root = tmp_path_factory.mktemp('kitti') / 'kitti'
+    shutil.copytree(DEMO, root)
+    _run(
+        [sys.executable, 'tools/create_kitti_infos.py', '--root', str(root), '--out-dir', str(root)],
+        ROOT,
+    )
+    assert (root / 'kitti_infos_train.pkl').is_file()
+    return root
+
+
+def _cfg_options(root: Path, epochs: int) -> list[str]:
+    val = str(root / 'kitti_infos_val.pkl')
+    return [
+        '--cfg-options',
+        f'train_cfg.max_epochs={epochs}',
+        f'train_dataloader.dataset.data_root={root}/',
+        f'val_dataloader.dataset.data_root={root}/',
+        f'test_dataloader.dataset.data_root={root}/',
+        f'val_evaluator.ann_file={val}',
+        f'test_evaluator.ann_file={val}',
+        'train_cfg.val_interval=100',
+    ]
+
+
+def test_train_resume_test(data_root: Path, tmp_path: Path) -> None:
+    work = tmp_path / 'work'
+    train = _mim() + ['train', 'mmdet3d', str(CONFIG), '--work-dir', str(work), '--launcher', 'none']
+    _run(train + _cfg_options(data_root, epochs=1), ROOT)
+    first = work / 'epoch_1.pth'
+    assert first.is_file()
+    assert (work / 'last_checkpoint').read_text().strip().endswith('epoch_1.pth')
+
+    out = _run(train + ['--resume'] + _cfg_options(data_root, epochs=2), ROOT)
+    assert re.search(r'resumed epoch: 1, iter: \d+', out), out[-3000:]
+    assert (work / 'epoch_2.pth').is_file()
+
+    test = _mim() + ['test', 'mmdet3d', str(CONFIG), '--checkpoint', str(work / 'epoch_2.pth')]
+    out = _run(test + ['--work-dir', str(work), '--launcher', 'none'] + _cfg_options(data_root, 2), ROOT)
+    assert 'Car AP40@0.70, 0.70, 0.70' in out
+    # mmengine records the test metrics of the run in a json file named after the run
+    metrics = sorted(work.glob('*/*.json'))
+    assert metrics, 'mim test wrote no metrics file'
+    record = json.loads(metrics[-1].read_text().splitlines()[-1])
+    keys = [k for k in record if k.endswith('Car_3D_AP40_moderate_strict')]
+    assert keys and 0.0 <= record[keys[0]] <= 100.0

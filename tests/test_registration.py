@@ -1,0 +1,88 @@
+"""`custom_imports=dict(imports=['mogde_plugin'])` registers the package's modules in mmdet3d."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+EXPECTED = {
+    'MODELS': [
+        'MoGDEMono3D',
+        'MoGDEGroundDepthEstimator',
+        'MoGDECameraPoseHead',
+        'MoGDEGroundAwareFusion',
+        'MoGDEConvFusion',
+        'MoGDEPoseLoss',
+    ],
+    'TRANSFORMS': [
+        'LoadGroundPose',
+        'RandomCameraPose',
+        'MoGDEAffineResize',
+        'MoGDERandomFlip3D',
+        'MoGDEResize3D',
+        'MoGDERandomResize3D',
+        'MoGDEPack3DDetInputs',
+    ],
+    'METRICS': ['MoGDEKittiMetric'],
+}
+
+
+def test_custom_imports_registers_everything(tmp_path: Path) -> None:
+    """In a fresh interpreter, a plain mmdet3d config with custom_imports sees the modules."""
+    cfg = tmp_path / 'user_config.py'
+    cfg.write_text(
+        "_base_ = ['mmdet3d::smoke/smoke_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d.py']\n"
+        "custom_imports = dict(imports=['mogde_plugin'], allow_failed_imports=False)\n"
+        "model = dict(type='MoGDEMono3D', backbone=dict(init_cfg=None),\n"
+        "             gde=dict(type='MoGDEGroundDepthEstimator'),\n"
+        "             fusion=dict(type='MoGDEGroundAwareFusion', in_channels=64))\n"
+    )
+    code = textwrap.dedent(
+        f"""
+        import sys
+        assert 'mogde_plugin' not in sys.modules
+        from mmengine import Config
+        from mmengine.registry import init_default_scope
+        from mmdet3d.registry import MODELS, TRANSFORMS, METRICS
+        cfg = Config.fromfile({str(cfg)!r})
+        assert 'mogde_plugin' in sys.modules
+        init_default_scope('mmdet3d')
+        expected = {EXPECTED!r}
+        registries = dict(MODELS=MODELS, TRANSFORMS=TRANSFORMS, METRICS=METRICS)
+        missing = [n for r, names in expected.items() for n in names
+                   if registries[r].get(n) is None]
+        assert not missing, missing
+        model = MODELS.build(cfg.model)
+        print(type(model).__name__, type(model.gde).__name__, type(model.fusion).__name__)
+        """
+    )
+    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, cwd=tmp_path)
+    assert res.returncode == 0, res.stdout + res.stderr[-4000:]
+    assert 'MoGDEMono3D MoGDEGroundDepthEstimator MoGDEGroundAwareFusion' in res.stdout
+
+
+CONFIGS = sorted(p.relative_to(ROOT) for p in (ROOT / 'configs').rglob('*.py') if '_base_' not in p.parts)
+
+
+@pytest.mark.parametrize('config', CONFIGS, ids=str)
+def test_every_config_builds(config: Path) -> None:
+    """Every shipped config parses, uses the CPU-correct metric and builds its model."""
+    from mmengine import Config
+    from mmengine.registry import init_default_scope
+
+    from mmdet3d.registry import MODELS
+
+    cfg = Config.fromfile(str(ROOT / config))
+    init_default_scope('mmdet3d')
+    for key in ('val_evaluator', 'test_evaluator'):
+        if key in cfg:
+            assert cfg[key]['type'] == 'MoGDEKittiMetric', f'{config}: {key} is {cfg[key]["type"]}'
+    cfg.model.backbone.init_cfg = None
+    model = MODELS.build(cfg.model)
+    assert sum(p.numel() for p in model.parameters()) > 1e6
