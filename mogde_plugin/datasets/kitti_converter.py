@@ -3,9 +3,9 @@
 :func:`create_kitti_infos` writes ``{prefix}_infos_{split}.pkl`` for every split listed in
 ``ROOT/ImageSets/`` (``train``, ``val``, ``trainval``, ``test`` where present). Each info is
 what mmdet3d's own ``tools/create_data.py kitti`` followed by ``update_infos_to_v2.py`` would
-write (same keys, values and dtypes; see ``docs/pose_labels.md`` for the few deliberate
-differences), so ``KittiDataset`` (any ``load_type``, the stock mono3d pipeline) and
-``KittiMetric`` read them unchanged, plus one key of ours::
+write (same keys and values; see ``docs/pose_labels.md`` for the few deliberate
+differences), so ``KittiDataset`` (e.g. ``load_type='fov_image_based'`` with the stock mono3d
+pipeline) and ``KittiMetric`` read them unchanged, plus one key of ours::
 
     ground_pose = dict(pitch=deg, roll=deg, height=m, plane=[a, b, c, d],
                        source='lidar' | 'objects' | 'nominal')
@@ -43,7 +43,12 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 import mmengine
 import numpy as np
 
-from ..geometry.plane import DegeneratePlaneError, fit_plane_lstsq, fit_plane_ransac
+from ..geometry.plane import (
+    DegeneratePlaneError,
+    fit_plane_lstsq,
+    fit_plane_ransac,
+    normalize_plane,
+)
 from ..geometry.pose import plane_to_pose
 from .kitti_io import (
     read_calib_file,
@@ -279,11 +284,8 @@ def plane_to_ground_pose(plane: Sequence[float], source: str) -> Dict[str, Any]:
     Returns:
         dict(pitch=deg, roll=deg, height=m, plane=[a, b, c, d], source=source), plain floats.
     """
-    p = np.asarray(plane, dtype=np.float64)
-    pitch, roll, height = plane_to_pose(p)
-    n = p[:3] / np.linalg.norm(p[:3])
-    sign = -1.0 if n[1] > 0 else 1.0
-    stored = np.concatenate([n * sign, [height]])
+    stored = normalize_plane(np.asarray(plane, dtype=np.float64))  # d is now the height
+    pitch, roll, height = plane_to_pose(stored)
     # ``+ 0.0`` turns the -0.0 of sign flips into 0.0.
     return dict(
         pitch=math.degrees(float(pitch)) + 0.0,

@@ -36,7 +36,7 @@ from .horizon import (
     pose_from_horizon_vp,
     vanishing_point,
 )
-from .plane import fit_plane_lstsq, fit_plane_ransac  # plane.py: written by the plane helper
+from .plane import fit_plane_lstsq, fit_plane_ransac
 from .pose import (
     ground_normal,
     normal_to_pose,

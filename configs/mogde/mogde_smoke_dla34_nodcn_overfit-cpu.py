@@ -1,0 +1,67 @@
+# SMOKE + MoGDE overfitting a handful of KITTI frames on CPU (tools/overfit_kitti_mini.py,
+# docs/overfit.md): "does it learn?". Inherits the kitti-mini config (no DCN, random init,
+# 2 images per batch) and changes only what overfitting needs:
+#   - no augmentation: RandomCameraPose, MoGDERandomFlip3D and RandomShiftScale are removed
+#     (the training images must be exactly the evaluation images; RandomShiftScale would also
+#     mask the regression loss of the images it augments, SMOKE's `affine_aug`),
+#   - 640x192 input (stride-4 output 160x48): at 320x96 a KITTI "moderate" car (>= 25 px tall
+#     in the original 375-row image) is 6 input pixels, 1.6 output cells tall,
+#   - an iteration-based schedule with a larger Adam step than SMOKE's 2.5e-4 (batch 32),
+#     decayed x0.1 for the last fifth of the run to settle the regression.
+# The tool sets data_root / ann_file to the frames it overfits (train = evaluation set) and may
+# override img_scale and the number of iterations from its command line.
+_base_ = ['./mogde_smoke_dla34_nodcn_kitti-mini-cpu.py']
+
+img_scale = (640, 192)
+max_iters = 600
+lr = 1e-3
+
+_no_aug = ('RandomCameraPose', 'MoGDERandomFlip3D', 'RandomShiftScale')
+train_pipeline = [
+    dict(p, img_scale=img_scale) if p['type'] == 'MoGDEAffineResize' else p
+    for p in _base_.train_pipeline
+    if p['type'] not in _no_aug
+]
+test_pipeline = [
+    dict(p, img_scale=img_scale) if p['type'] == 'MoGDEAffineResize' else p
+    for p in _base_.test_pipeline
+]
+
+train_dataloader = dict(
+    batch_size=2,
+    sampler=dict(type='InfiniteSampler', shuffle=True),
+    dataset=dict(ann_file='kitti_infos_train.pkl', pipeline=train_pipeline),
+)
+val_dataloader = dict(
+    batch_size=1,
+    dataset=dict(ann_file='kitti_infos_train.pkl', pipeline=test_pipeline),
+)
+test_dataloader = val_dataloader
+val_evaluator = dict(ann_file=_base_.data_root + 'kitti_infos_train.pkl')
+test_evaluator = val_evaluator
+
+optim_wrapper = dict(
+    _delete_=True,
+    type='OptimWrapper',
+    optimizer=dict(type='Adam', lr=lr),
+    clip_grad=dict(max_norm=35, norm_type=2),
+)
+train_cfg = dict(
+    _delete_=True, type='IterBasedTrainLoop', max_iters=max_iters, val_interval=max_iters
+)
+param_scheduler = [
+    dict(type='LinearLR', start_factor=0.1, by_epoch=False, begin=0, end=50),
+    dict(
+        type='MultiStepLR',
+        by_epoch=False,
+        begin=0,
+        end=max_iters,
+        milestones=[int(0.8 * max_iters)],
+        gamma=0.1,
+    ),
+]
+default_hooks = dict(
+    logger=dict(type='LoggerHook', interval=10),
+    checkpoint=dict(type='CheckpointHook', interval=max_iters, by_epoch=False, max_keep_ckpts=1),
+)
+log_processor = dict(window_size=10, by_epoch=False)

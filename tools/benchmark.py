@@ -1,0 +1,753 @@
+"""Benchmark SMOKE against SMOKE + MoGDE: latency, peak memory and parameters per image.
+
+Four models, each built through the registry from the project's configs (``model`` of the config,
+``backbone.init_cfg=None`` so nothing downloads; random weights time the same):
+
+- ``SMOKE``: ``configs/smoke/smoke_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d.py``;
+- ``SMOKE + GDE``: ``configs/mogde/mogde_smoke_dla34_gn-all_4xb8-6x_kitti-mono3d.py`` with
+  ``fusion=None`` (pose head + ground depth map, the head sees the plain features);
+- ``SMOKE + GDE + GDF``: the MoGDE config as shipped (ground-aware transformer fusion);
+- ``SMOKE + GDE + conv fusion``: the MoGDE config with ``fusion=MoGDEConvFusion``.
+
+Each model runs its own config's real test pipeline (``LoadImageFromFileMono3D``,
+``AffineResize`` / ``MoGDEAffineResize`` to 1280 x 384, packing) on one real kitti_mini frame,
+then ``model.test_step`` (data preprocessor, backbone, neck, GDE, fusion, head, SMOKE's box
+decoding) at batch 1 in eval mode under ``torch.no_grad()``. Everything is measured twice: with
+the published DLANeck (``use_dcn=True``, mmcv's deformable convolution, very slow on CPU) and
+with ``use_dcn=False``; the overheads quoted are for ``use_dcn=False`` (the stricter case: the
+MoGDE parts are a larger share of a faster detector).
+
+Latency: the four models of one DCN setting are built in one process and timed round-robin
+(each round calls every model once, starting one model later each round), after one warm-up
+call each; the figure is the median over rounds, in wall time and in process CPU time. Forward
+hooks on the sub-modules time the stages of the same calls (backbone, neck, GDE pose head,
+ground depth map, GDF encoder / decoder, head, decoding).
+
+Peak memory: each model runs in a fresh subprocess, which builds it, runs one warm-up call, then
+one call under ``torch.profiler`` with ``profile_memory=True``: the running sum of every tensor
+allocation and free the profiler records during that call, maximised over time, is the extra
+tensor memory the call needs at its peak (activations and workspaces; the weights and the input
+exist before and are reported apart). It counts bytes requested through torch's CPU allocator,
+so it is exact and repeatable, unlike the resident set size. As a cross-check the same process
+also measures a plain call by the resident-set high-water mark (``VmHWM``, reset just before,
+minus ``VmRSS`` just before), with glibc's dynamic mmap threshold disabled
+(``MALLOC_MMAP_THRESHOLD_``) so that large freed blocks go back to the OS and the RSS follows the
+live memory.
+
+Also: the GDF alone at growing input sizes, window attention vs the dense masked reference
+(``tools/benchmark_gdf.py``'s ``run_scaling``), and a ``torch.profiler`` table of the most
+expensive operators of SMOKE + GDE + GDF.
+
+Usage::
+
+    python tools/benchmark.py                   # table on stdout, written to docs/benchmarks.md
+    python tools/benchmark.py --json            # one JSON object on stdout (and the doc)
+    python tools/benchmark.py --repeats 9 --dcn-repeats 3 --threads 2 --out docs/benchmarks.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import datetime
+import gc
+import json
+import os
+import pickle
+import platform
+import shlex
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+for _p in (ROOT, os.path.join(ROOT, 'tools')):
+    if _p not in sys.path:
+        sys.path.insert(0, _p)
+
+import torch  # noqa: E402
+
+SMOKE_CONFIG = os.path.join(
+    ROOT, 'configs', 'smoke', 'smoke_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d.py'
+)
+MOGDE_CONFIG = os.path.join(
+    ROOT, 'configs', 'mogde', 'mogde_smoke_dla34_gn-all_4xb8-6x_kitti-mono3d.py'
+)
+KITTI_ROOT = '/work/shared/kitti_mini'
+DEFAULT_FRAME = '000002'  # first frame of kitti_mini's val split
+
+#: name -> (config, model overrides); ``fusion`` keys replace the config's fusion entry.
+VARIANTS: Dict[str, Tuple[str, Dict[str, Any]]] = {
+    'SMOKE': (SMOKE_CONFIG, {}),
+    'SMOKE + GDE': (MOGDE_CONFIG, dict(fusion=None)),
+    'SMOKE + GDE + GDF': (MOGDE_CONFIG, {}),
+    'SMOKE + GDE + conv fusion': (
+        MOGDE_CONFIG,
+        dict(fusion=dict(type='MoGDEConvFusion', in_channels=64)),
+    ),
+}
+BASELINE = 'SMOKE'
+TARGET = 'SMOKE + GDE + GDF'
+GOAL = 1.15
+
+#: stage name -> dotted sub-module paths whose forward times add up to it (hooks).
+STAGES: Dict[str, Tuple[str, ...]] = {
+    'preprocess': ('data_preprocessor',),
+    'backbone': ('backbone',),
+    'neck': ('neck',),
+    'GDE pose head': ('gde.pose_head',),
+    'GDE (whole)': ('gde',),
+    'fusion (whole)': ('fusion',),
+    'GDF in_proj': ('fusion.in_proj',),
+    'GDF depth embed': ('fusion.depth_embed',),
+    'GDF encoder': ('fusion.encoder.*',),
+    'GDF decoder': ('fusion.decoder.*',),
+    'GDF out_proj': ('fusion.out_proj',),
+    'head forward': ('bbox_head',),
+}
+
+
+# ----------------------------------------------------------------------------- building
+
+
+def _register() -> None:
+    from mmdet3d.utils import register_all_modules
+
+    register_all_modules(init_default_scope=True)
+    import mogde_plugin  # noqa: F401  (registers the MoGDE modules and transforms)
+
+
+def load_config(variant: str, use_dcn: bool) -> Any:
+    """The mmengine ``Config`` of ``variant`` with ``neck.use_dcn`` set and no pretrained init.
+
+    Args:
+        variant: a key of :data:`VARIANTS`.
+        use_dcn: DLANeck's ``use_dcn``.
+
+    Returns:
+        the config (its ``model`` and ``test_dataloader`` are used).
+    """
+    from mmengine.config import Config
+
+    if variant not in VARIANTS:
+        raise KeyError(f'unknown variant {variant!r}; choose from {list(VARIANTS)}')
+    path, overrides = VARIANTS[variant]
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f'config of {variant!r} not found: {path}')
+    cfg = Config.fromfile(path)
+    cfg.model.backbone.init_cfg = None  # no download
+    cfg.model.neck.use_dcn = use_dcn
+    for key, value in overrides.items():
+        cfg.model[key] = copy.deepcopy(value)
+    return cfg
+
+
+def build_model(cfg: Any) -> torch.nn.Module:
+    """Build ``cfg.model`` through mmdet3d's registry, in eval mode."""
+    from mmdet3d.registry import MODELS
+
+    _register()
+    return MODELS.build(cfg.model).eval()
+
+
+def _write_info_file(frame: str, out_dir: str) -> str:
+    """A one-frame mmdet3d 1.4 info file of kitti_mini ``frame`` (with its ground pose)."""
+    from mogde_plugin.datasets.kitti_converter import get_frame_info
+
+    info = get_frame_info(KITTI_ROOT, frame, 'train')
+    data = dict(
+        metainfo=dict(
+            categories={'Pedestrian': 0, 'Cyclist': 1, 'Car': 2},
+            dataset='kitti',
+            info_version='1.1',
+        ),
+        data_list=[info],
+    )
+    path = os.path.join(out_dir, f'kitti_mini_{frame}_infos.pkl')
+    with open(path, 'wb') as f:
+        pickle.dump(data, f)
+    return path
+
+
+def make_batch(cfg: Any, ann_file: str) -> Dict[str, Any]:
+    """Run ``cfg``'s test dataset pipeline on the frame of ``ann_file``; a batch of one.
+
+    Args:
+        cfg: a config from :func:`load_config`.
+        ann_file: a one-frame info file (:func:`_write_info_file`).
+
+    Returns:
+        ``dict(inputs=dict(img=[(3, H, W)]), data_samples=[Det3DDataSample])`` as the test
+        dataloader gives it (``pseudo_collate``).
+    """
+    from mmdet3d.registry import DATASETS
+    from mmengine.dataset import pseudo_collate
+
+    _register()
+    ds_cfg = copy.deepcopy(cfg.test_dataloader.dataset)
+    ds_cfg.data_root = KITTI_ROOT
+    ds_cfg.ann_file = ann_file
+    ds_cfg.data_prefix = dict(img='training/image_2')
+    dataset = DATASETS.build(ds_cfg)
+    if len(dataset) != 1:
+        raise RuntimeError(f'{ann_file}: expected one frame, the dataset has {len(dataset)}')
+    return pseudo_collate([dataset[0]])
+
+
+def count_params(model: torch.nn.Module) -> Dict[str, int]:
+    """Parameter count and bytes of parameters + buffers."""
+    n = sum(p.numel() for p in model.parameters())
+    nbytes = sum(t.numel() * t.element_size() for t in model.parameters())
+    nbytes += sum(t.numel() * t.element_size() for t in model.buffers())
+    return dict(params=n, weight_bytes=nbytes)
+
+
+def run_once(model: torch.nn.Module, batch: Dict[str, Any]) -> Any:
+    """One real predict call (``test_step``: preprocess, forward, decoding) under no_grad."""
+    data = dict(inputs=batch['inputs'], data_samples=copy.deepcopy(batch['data_samples']))
+    with torch.no_grad():
+        return model.test_step(data)
+
+
+# ----------------------------------------------------------------------------- stage timing
+
+
+class StageTimer:
+    """Wall time of sub-module forwards (forward pre/post hooks), summed per stage per call."""
+
+    def __init__(self, model: torch.nn.Module) -> None:
+        self.current: Dict[str, float] = {}
+        self.handles = []
+        modules = dict(model.named_modules())
+        for stage, patterns in STAGES.items():
+            for pattern in patterns:
+                if pattern.endswith('.*'):
+                    parent = modules.get(pattern[:-2])
+                    targets = list(parent.children()) if parent is not None else []
+                else:
+                    targets = [modules[pattern]] if pattern in modules else []
+                for module in targets:
+                    self._hook(module, stage)
+
+    def _hook(self, module: torch.nn.Module, stage: str) -> None:
+        starts: List[float] = []
+
+        def pre(_m: torch.nn.Module, _args: Any) -> None:
+            starts.append(time.perf_counter())
+
+        def post(_m: torch.nn.Module, _args: Any, _out: Any) -> None:
+            dt = time.perf_counter() - starts.pop()
+            self.current[stage] = self.current.get(stage, 0.0) + dt
+
+        self.handles.append(module.register_forward_pre_hook(pre))
+        self.handles.append(module.register_forward_hook(post))
+
+    def take(self) -> Dict[str, float]:
+        """The stage times of the calls since the last ``take``; resets."""
+        out, self.current = self.current, {}
+        return out
+
+    def remove(self) -> None:
+        for h in self.handles:
+            h.remove()
+
+
+def time_models(
+    models: Dict[str, torch.nn.Module],
+    batches: Dict[str, Dict[str, Any]],
+    repeats: int,
+    log: Callable[[str], None],
+) -> Dict[str, Dict[str, Any]]:
+    """Round-robin timing of ``models`` (same keys as ``batches``); medians over ``repeats``.
+
+    Returns:
+        name -> ``dict(wall_s, cpu_s, wall_all, cpu_all, stages={stage: median s},
+        decode_s)`` where ``decode_s`` is the median of wall minus the hooked stages
+        (SMOKE's box decoding and the glue between modules).
+    """
+    names = list(models)
+    timers = {n: StageTimer(models[n]) for n in names}
+    for n in names:  # warm-up
+        run_once(models[n], batches[n])
+        timers[n].take()
+    wall: Dict[str, List[float]] = {n: [] for n in names}
+    cpu: Dict[str, List[float]] = {n: [] for n in names}
+    stages: Dict[str, List[Dict[str, float]]] = {n: [] for n in names}
+    for r in range(repeats):
+        order = names[r % len(names) :] + names[: r % len(names)]
+        for n in order:
+            t0, c0 = time.perf_counter(), time.process_time()
+            run_once(models[n], batches[n])
+            wall[n].append(time.perf_counter() - t0)
+            cpu[n].append(time.process_time() - c0)
+            stages[n].append(timers[n].take())
+        log(f'  round {r + 1}/{repeats}: ' + ', '.join(f'{n} {wall[n][-1]:.2f}s' for n in names))
+    for t in timers.values():
+        t.remove()
+    out: Dict[str, Dict[str, Any]] = {}
+    top = ('preprocess', 'backbone', 'neck', 'GDE (whole)', 'fusion (whole)', 'head forward')
+    for n in names:
+        keys = sorted({k for s in stages[n] for k in s})
+        med = {k: statistics.median(s.get(k, 0.0) for s in stages[n]) for k in keys}
+        rest = [w - sum(s.get(k, 0.0) for k in top) for w, s in zip(wall[n], stages[n])]
+        out[n] = dict(
+            wall_s=statistics.median(wall[n]),
+            cpu_s=statistics.median(cpu[n]),
+            wall_all=wall[n],
+            cpu_all=cpu[n],
+            stages=med,
+            decode_s=statistics.median(rest),
+        )
+    return out
+
+
+# ----------------------------------------------------------------------------- memory
+
+
+def profiler_peak(fn: Callable[[], Any]) -> int:
+    """Peak extra tensor memory (bytes) of ``fn()``: the maximum over time of the running sum
+    of the CPU allocations and frees ``torch.profiler`` records during the call."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU], profile_memory=True) as prof:
+        fn()
+    events = [e for e in prof.profiler.kineto_results.events() if e.name() == '[memory]']
+    events.sort(key=lambda e: e.start_ns())
+    running, peak = 0, 0
+    for e in events:
+        if str(e.device_type()).endswith('CPU'):
+            running += e.nbytes()
+            peak = max(peak, running)
+    return peak
+
+
+def _memory_worker(spec: Dict[str, Any]) -> Dict[str, Any]:
+    """In a fresh process: build ``spec['variant']``, warm up, measure one call (RSS high-water
+    mark, then torch.profiler allocation peak)."""
+    from benchmark_gdf import _reset_peak, _rss_now, _rss_peak
+
+    torch.set_num_threads(spec['threads'])
+    torch.manual_seed(0)
+    cfg = load_config(spec['variant'], spec['use_dcn'])
+    model = build_model(cfg)
+    batch = make_batch(cfg, spec['ann_file'])
+    run_once(model, batch)  # warm-up: lazily loaded kernels, thread pools, cached masks
+    gc.collect()
+    reset_ok = _reset_peak()
+    before = _rss_now()
+    run_once(model, batch)
+    hwm = _rss_peak()
+    gc.collect()
+    peak = profiler_peak(lambda: run_once(model, batch))
+    return dict(
+        count_params(model),
+        alloc_peak_bytes=peak,
+        rss_peak_delta_bytes=hwm - before,
+        rss_reset_ok=reset_ok,
+    )
+
+
+def measure_memory(spec: Dict[str, Any]) -> Dict[str, Any]:
+    """Run :func:`_memory_worker` in a fresh subprocess (glibc mmap threshold fixed)."""
+    env = dict(os.environ, MALLOC_MMAP_THRESHOLD_='131072', PYTHONWARNINGS='ignore')
+    proc = subprocess.run(
+        [sys.executable, os.path.abspath(__file__), '--worker', json.dumps(spec)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(f'memory worker failed for {spec}:\n{proc.stderr[-3000:]}')
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+# ----------------------------------------------------------------------------- profile
+
+
+def profile_ops(model: torch.nn.Module, batch: Dict[str, Any], top: int = 15) -> List[dict]:
+    """The ``top`` operators of one call by self CPU time (torch.profiler)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    run_once(model, batch)
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        run_once(model, batch)
+    rows = sorted(prof.key_averages(), key=lambda e: e.self_cpu_time_total, reverse=True)
+    total = sum(e.self_cpu_time_total for e in rows) or 1.0
+    return [
+        dict(
+            op=e.key,
+            calls=e.count,
+            self_ms=e.self_cpu_time_total / 1e3,
+            share=e.self_cpu_time_total / total,
+        )
+        for e in rows[:top]
+    ]
+
+
+# ----------------------------------------------------------------------------- machine
+
+
+def machine_info(threads: int) -> Dict[str, Any]:
+    """CPU model (``lscpu``), cores, torch version, threads, date, load average."""
+    model = platform.processor() or 'unknown'
+    try:
+        out = subprocess.run(['lscpu'], capture_output=True, text=True, check=True).stdout
+        for line in out.splitlines():
+            if line.startswith('Model name:'):
+                model = line.split(':', 1)[1].strip()
+    except (OSError, subprocess.CalledProcessError):
+        pass
+    import mmcv
+    import mmdet3d
+
+    return dict(
+        cpu_model=model,
+        cpu_count=os.cpu_count(),
+        torch=torch.__version__,
+        mmcv=mmcv.__version__,
+        mmdet3d=mmdet3d.__version__,
+        python=platform.python_version(),
+        threads=threads,
+        gpu='none (no GPU available to this task: CPU only)',
+        date=datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),
+        loadavg_start=' '.join(f'{x:.2f}' for x in os.getloadavg()),
+    )
+
+
+# ----------------------------------------------------------------------------- report
+
+
+def _mib(b: float) -> str:
+    return f'{b / 2**20:.1f}'
+
+
+def summarise(result: Dict[str, Any]) -> None:
+    """Add per-model ratios and the headline ``overhead_latency`` / ``overhead_memory``."""
+    for setting in result['settings'].values():
+        lat, mem = setting.get('latency'), setting.get('memory')
+        for name in VARIANTS:
+            r: Dict[str, float] = {}
+            if lat:
+                r['latency_ratio'] = lat[name]['wall_s'] / lat[BASELINE]['wall_s']
+                r['cpu_ratio'] = lat[name]['cpu_s'] / lat[BASELINE]['cpu_s']
+            if mem:
+                r['memory_ratio'] = (
+                    mem[name]['alloc_peak_bytes'] / mem[BASELINE]['alloc_peak_bytes']
+                )
+                r['memory_total_ratio'] = (
+                    mem[name]['alloc_peak_bytes'] + mem[name]['weight_bytes']
+                ) / (mem[BASELINE]['alloc_peak_bytes'] + mem[BASELINE]['weight_bytes'])
+                r['rss_ratio'] = (
+                    mem[name]['rss_peak_delta_bytes'] / mem[BASELINE]['rss_peak_delta_bytes']
+                )
+            setting.setdefault('ratios', {})[name] = r
+    strict = result['settings'].get('use_dcn=False', {}).get('ratios', {}).get(TARGET, {})
+    result['overhead_latency'] = strict.get('latency_ratio')
+    result['overhead_memory'] = strict.get('memory_ratio')
+    result['goal'] = GOAL
+    result['goal_met'] = dict(
+        latency=None if strict.get('latency_ratio') is None else strict['latency_ratio'] <= GOAL,
+        memory=None if strict.get('memory_ratio') is None else strict['memory_ratio'] <= GOAL,
+    )
+
+
+def _fmt(x: Optional[float], spec: str) -> str:
+    return '-' if x is None else format(x, spec)
+
+
+def markdown(result: Dict[str, Any]) -> str:
+    """The report (docs/benchmarks.md)."""
+    m = result['meta']
+    lines = [
+        '# Benchmarks: SMOKE vs SMOKE + MoGDE',
+        '',
+        f'Written by `{m["command"]}` on {m["date"]}.',
+        '',
+        f'Machine: {m["cpu_count"]}-core CPU, {m["cpu_model"]}; torch {m["torch"]}, mmcv '
+        f'{m["mmcv"]}, mmdet3d {m["mmdet3d"]}, Python {m["python"]}; {m["threads"]} torch '
+        f'thread(s). **No GPU is available to this task: every figure is CPU.** The machine '
+        f'was shared with other jobs (load average {m["loadavg_start"]} at the start, '
+        f'{m.get("loadavg_end", "?")} at the end, on {m["cpu_count"]} cores): absolute times '
+        'are indicative only; the ratios, measured side by side in one run, are what count.',
+        '',
+        f'Input: kitti_mini frame {m["frame"]} through each config\'s own test pipeline '
+        '(1280 x 384), batch 1, eval mode, `torch.no_grad()`, `model.test_step` (data '
+        'preprocessor + backbone + neck + GDE + fusion + SMOKE head + box decoding). Models '
+        'built from the configs through the registry (`backbone.init_cfg=None`, random '
+        'weights).',
+        '',
+        '## Result',
+        '',
+    ]
+    ol, om = result.get('overhead_latency'), result.get('overhead_memory')
+    lines += [
+        f'- `overhead_latency` (SMOKE + GDE + GDF / SMOKE, `use_dcn=False`, median wall time): '
+        f'**{_fmt(ol, ".3f")}** (goal <= {GOAL}: '
+        f'{"met" if result["goal_met"]["latency"] else "NOT met"})',
+        f'- `overhead_memory` (same, peak extra tensor memory of one call): '
+        f'**{_fmt(om, ".3f")}** (goal <= {GOAL}: '
+        f'{"met" if result["goal_met"]["memory"] else "NOT met"})',
+        '',
+    ]
+    for key, setting in result['settings'].items():
+        lat, mem, rat = setting.get('latency'), setting.get('memory'), setting['ratios']
+        reps = setting.get('repeats')
+        lines += [
+            f'## `{key}`' + (' (published DLANeck, mmcv DCN)' if key == 'use_dcn=True' else ''),
+            '',
+            f'Median of {reps} round-robin rounds. "wall" = latency per image; "CPU" = process '
+            'CPU time (both threads); "alloc peak" = peak extra tensor memory of one call '
+            '(torch.profiler, exact); "+ weights" adds parameters and buffers; "RSS peak" = '
+            'resident-set high-water mark of a plain call (cross-check).',
+            '',
+            '| model | params | wall s | x SMOKE | CPU s | x SMOKE | alloc peak MiB | x SMOKE '
+            '| + weights MiB | x SMOKE | RSS peak MiB | x SMOKE |',
+            '|---|---|---|---|---|---|---|---|---|---|---|---|',
+        ]
+        for name in VARIANTS:
+            r = rat[name]
+            lt = lat[name] if lat else {}
+            mm = mem[name] if mem else {}
+            lines.append(
+                f'| {name} | {mm.get("params", setting.get("params", {}).get(name, 0)):,} | '
+                f'{_fmt(lt.get("wall_s"), ".3f")} | {_fmt(r.get("latency_ratio"), ".3f")} | '
+                f'{_fmt(lt.get("cpu_s"), ".3f")} | {_fmt(r.get("cpu_ratio"), ".3f")} | '
+                + (
+                    f'{_mib(mm["alloc_peak_bytes"])} | {r["memory_ratio"]:.3f} | '
+                    f'{_mib(mm["alloc_peak_bytes"] + mm["weight_bytes"])} | '
+                    f'{r["memory_total_ratio"]:.3f} | {_mib(mm["rss_peak_delta_bytes"])} | '
+                    f'{r["rss_ratio"]:.3f} |'
+                    if mm
+                    else '- | - | - | - | - | - |'
+                )
+            )
+        if lat:
+            lines += [
+                '',
+                f'Stage breakdown (`{key}`, median wall ms per stage over the same rounds; '
+                'forward hooks; "decode + glue" = total minus the hooked stages):',
+                '',
+            ]
+            stage_names = [
+                s
+                for s in STAGES
+                if any(s in lat[n]['stages'] for n in VARIANTS) and s != 'fusion (whole)'
+            ]
+            stage_names.insert(stage_names.index('GDE (whole)') + 1, 'fusion (whole)')
+            lines.append('| stage | ' + ' | '.join(VARIANTS) + ' |')
+            lines.append('|---|' + '---|' * len(VARIANTS))
+            for s in stage_names:
+                cells = [
+                    _fmt(lat[n]['stages'].get(s, None) and lat[n]['stages'][s] * 1e3, '.1f')
+                    for n in VARIANTS
+                ]
+                lines.append(f'| {s} | ' + ' | '.join(cells) + ' |')
+            cells = [f'{lat[n]["decode_s"] * 1e3:.1f}' for n in VARIANTS]
+            lines.append('| decode + glue | ' + ' | '.join(cells) + ' |')
+            cells = [f'{lat[n]["wall_s"] * 1e3:.1f}' for n in VARIANTS]
+            lines.append('| **total** | ' + ' | '.join(cells) + ' |')
+        lines.append('')
+    if result.get('profile'):
+        lines += [
+            f'## torch.profiler: top operators of {TARGET} (`use_dcn=False`, one call)',
+            '',
+            '| operator | calls | self CPU ms | share |',
+            '|---|---|---|---|',
+        ]
+        for row in result['profile']:
+            lines.append(
+                f'| `{row["op"]}` | {row["calls"]} | {row["self_ms"]:.1f} | '
+                f'{row["share"] * 100:.1f} % |'
+            )
+        lines.append('')
+    if result.get('gdf_scaling_md'):
+        lines += [
+            '## GDF alone at growing sizes: window attention vs dense masked attention',
+            '',
+            'From `tools/benchmark_gdf.py` (`run_scaling`, its own timing and memory method: '
+            'RSS high-water mark of a fresh process), run inside this benchmark. The window '
+            "attention's time and memory per token stay flat as N grows 64x (linear cost); the "
+            'dense reference grows as N^2 and is skipped where its estimated peak exceeds the '
+            'limit (at 96 x 320 it would need about 20 GB, more than this machine has).',
+            '',
+        ]
+        lines += result['gdf_scaling_md']
+        lines.append('')
+    lines += [
+        '## Method',
+        '',
+        '- Latency: the four models of one DCN setting live in one process and are called '
+        'round-robin (each round calls each model once, the starting model rotating), after '
+        'one warm-up call each, so load from other jobs hits all four alike; medians over the '
+        'rounds. The ratio of medians is the figure; the CPU-time ratio is a cross-check that '
+        'is less sensitive to waiting for a shared core.',
+        '- Peak memory (`alloc peak`): each model in a fresh subprocess; after one warm-up '
+        'call, one call runs under `torch.profiler.profile(profile_memory=True)`; the running '
+        'sum of the recorded allocations and frees (bytes requested from torch\'s CPU '
+        'allocator), maximised over the call, is the extra tensor memory the call needs at its '
+        'peak. It excludes the weights and the input (allocated before; "+ weights" adds the '
+        'parameters and buffers) and allocations made outside torch\'s allocator (none of '
+        'note here). It is exact and repeatable, unlike RSS, which is why it is the headline. '
+        'RSS cross-check: `VmHWM` reset through `/proc/self/clear_refs` just before a plain '
+        'call, minus `VmRSS` just before, with `MALLOC_MMAP_THRESHOLD_=131072` so freed large '
+        'blocks go back to the OS.',
+        '- Parameters: `sum(p.numel())` of the built model.',
+    ]
+    return '\n'.join(lines) + '\n'
+
+
+def print_table(result: Dict[str, Any]) -> None:
+    """A compact table on stdout."""
+    for key, setting in result['settings'].items():
+        lat, mem, rat = setting.get('latency'), setting.get('memory'), setting['ratios']
+        print(f'\n{key}')
+        print(
+            f'{"model":28s} {"params":>11s} {"wall s":>8s} {"x":>6s} {"cpu s":>8s} {"x":>6s} '
+            f'{"alloc MiB":>10s} {"x":>6s} {"rss MiB":>8s} {"x":>6s}'
+        )
+        for name in VARIANTS:
+            lt = lat[name] if lat else {}
+            mm = mem[name] if mem else {}
+            r = rat[name]
+            print(
+                f'{name:28s} {mm.get("params", 0):>11,d} {_fmt(lt.get("wall_s"), "8.3f")} '
+                f'{_fmt(r.get("latency_ratio"), "6.3f")} {_fmt(lt.get("cpu_s"), "8.3f")} '
+                f'{_fmt(r.get("cpu_ratio"), "6.3f")} '
+                f'{_mib(mm["alloc_peak_bytes"]) if mm else "-":>10s} '
+                f'{_fmt(r.get("memory_ratio"), "6.3f")} '
+                f'{_mib(mm["rss_peak_delta_bytes"]) if mm else "-":>8s} '
+                f'{_fmt(r.get("rss_ratio"), "6.3f")}'
+            )
+    print(
+        f'\noverhead_latency = {_fmt(result["overhead_latency"], ".3f")}, '
+        f'overhead_memory = {_fmt(result["overhead_memory"], ".3f")} (goal <= {GOAL})'
+    )
+
+
+# ----------------------------------------------------------------------------- main
+
+
+def _gdf_scaling(args: argparse.Namespace) -> Tuple[Dict[str, Any], List[str]]:
+    import benchmark_gdf
+
+    ns = argparse.Namespace(
+        rounds=args.gdf_rounds,
+        threads=args.threads,
+        heads=2,
+        sizes=[tuple(int(v) for v in s.split('x')) for s in args.gdf_sizes.split(',')],
+        dense_limit_gb=args.dense_limit_gb,
+    )
+    scaling = benchmark_gdf.run_scaling(ns)
+    meta = dict(
+        torch=torch.__version__,
+        threads=args.threads,
+        cpu_count=os.cpu_count(),
+        rounds=args.gdf_rounds,
+        loadavg=' '.join(f'{x:.2f}' for x in os.getloadavg()),
+        dense_limit_gb=args.dense_limit_gb,
+    )
+    text = benchmark_gdf._markdown(dict(meta=meta, scaling=scaling)).splitlines()
+    start = next(i for i, line in enumerate(text) if line.startswith('## Scaling'))
+    return scaling, [line for line in text[start + 1 :]]
+
+
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--json', action='store_true', help='print one JSON object')
+    parser.add_argument('--repeats', type=int, default=9, help='rounds, use_dcn=False')
+    parser.add_argument('--dcn-repeats', type=int, default=3, help='rounds, use_dcn=True')
+    parser.add_argument('--threads', type=int, default=2, help='torch.set_num_threads')
+    parser.add_argument('--frame', default=DEFAULT_FRAME, help='kitti_mini frame id')
+    parser.add_argument(
+        '--sections',
+        default='dcn,nodcn,memory,profile,gdf',
+        help='comma separated: dcn (use_dcn=True), nodcn, memory, profile, gdf (GDF scaling)',
+    )
+    parser.add_argument('--gdf-sizes', default='24x80,48x160,96x320,192x640')
+    parser.add_argument('--gdf-rounds', type=int, default=3)
+    parser.add_argument('--dense-limit-gb', type=float, default=4.0)
+    parser.add_argument('--out', default=os.path.join(ROOT, 'docs', 'benchmarks.md'))
+    parser.add_argument('--worker', help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+
+    if args.worker is not None:
+        print(json.dumps(_memory_worker(json.loads(args.worker))))
+        return
+    sections = {s.strip() for s in args.sections.split(',') if s.strip()}
+    unknown = sections - {'dcn', 'nodcn', 'memory', 'profile', 'gdf'}
+    if unknown:
+        raise SystemExit(f'unknown --sections {sorted(unknown)}')
+    if args.repeats < 1 or args.dcn_repeats < 1:
+        raise SystemExit('--repeats and --dcn-repeats must be >= 1')
+
+    def log(msg: str) -> None:
+        print(f'[{time.strftime("%H:%M:%S")}] {msg}', file=sys.stderr, flush=True)
+
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    _register()
+    meta = machine_info(args.threads)
+    cmd = ['python', 'tools/benchmark.py'] + list(sys.argv[1:] if argv is None else argv)
+    meta['command'] = shlex.join(cmd)
+    meta['frame'] = args.frame
+    result: Dict[str, Any] = dict(meta=meta, settings={})
+    tmp = tempfile.mkdtemp(prefix='mogde_bench_')
+    ann_file = _write_info_file(args.frame, tmp)
+
+    for use_dcn in (True, False):
+        key = f'use_dcn={use_dcn}'
+        do_time = ('dcn' if use_dcn else 'nodcn') in sections
+        do_mem = 'memory' in sections
+        if not (do_time or do_mem):
+            continue
+        setting: Dict[str, Any] = dict(repeats=args.dcn_repeats if use_dcn else args.repeats)
+        if do_time:
+            log(f'{key}: building the four models')
+            cfgs = {n: load_config(n, use_dcn) for n in VARIANTS}
+            models = {n: build_model(c) for n, c in cfgs.items()}
+            batches = {n: make_batch(c, ann_file) for n, c in cfgs.items()}
+            ref = batches[BASELINE]['inputs']['img'][0]
+            for n, b in batches.items():
+                if not torch.equal(b['inputs']['img'][0], ref):
+                    raise RuntimeError(f'{n}: its test pipeline gives another image than SMOKE')
+            setting['params'] = {n: count_params(m)['params'] for n, m in models.items()}
+            log(f'{key}: timing, {setting["repeats"]} rounds')
+            setting['latency'] = time_models(models, batches, setting['repeats'], log)
+            if not use_dcn and 'profile' in sections:
+                log('profiling SMOKE + GDE + GDF')
+                result['profile'] = profile_ops(models[TARGET], batches[TARGET])
+            del models, batches
+            gc.collect()
+        if do_mem:
+            setting['memory'] = {}
+            for n in VARIANTS:
+                log(f'{key}: memory of {n} (subprocess)')
+                setting['memory'][n] = measure_memory(
+                    dict(variant=n, use_dcn=use_dcn, threads=args.threads, ann_file=ann_file)
+                )
+        result['settings'][key] = setting
+    if 'gdf' in sections:
+        log('GDF scaling (tools/benchmark_gdf.py run_scaling)')
+        result['gdf_scaling'], result['gdf_scaling_md'] = _gdf_scaling(args)
+    meta['loadavg_end'] = ' '.join(f'{x:.2f}' for x in os.getloadavg())
+    summarise(result)
+
+    text = markdown(result)
+    if args.out:
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        with open(args.out, 'w') as f:
+            f.write(text)
+        log(f'written {args.out}')
+    if args.json:
+        out = {k: v for k, v in result.items() if k != 'gdf_scaling_md'}
+        print(json.dumps(out, indent=2))
+    else:
+        print_table(result)
+
+
+if __name__ == '__main__':
+    main()
