@@ -1,4 +1,5 @@
 """mogde-plugin: MoGDE (NeurIPS 2022) ground depth estimation as an mmdetection3d add-on."""
+
 from setuptools import find_packages, setup
 
 setup(

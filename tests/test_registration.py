@@ -67,16 +67,17 @@ def test_custom_imports_registers_everything(tmp_path: Path) -> None:
     assert 'MoGDEMono3D MoGDEGroundDepthEstimator MoGDEGroundAwareFusion' in res.stdout
 
 
-CONFIGS = sorted(p.relative_to(ROOT) for p in (ROOT / 'configs').rglob('*.py') if '_base_' not in p.parts)
+CONFIGS = sorted(
+    p.relative_to(ROOT) for p in (ROOT / 'configs').rglob('*.py') if '_base_' not in p.parts
+)
 
 
 @pytest.mark.parametrize('config', CONFIGS, ids=str)
 def test_every_config_builds(config: Path) -> None:
     """Every shipped config parses, uses the CPU-correct metric and builds its model."""
+    from mmdet3d.registry import MODELS
     from mmengine import Config
     from mmengine.registry import init_default_scope
-
-    from mmdet3d.registry import MODELS
 
     cfg = Config.fromfile(str(ROOT / config))
     init_default_scope('mmdet3d')

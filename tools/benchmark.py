@@ -325,8 +325,8 @@ def profiler_peak(fn: Callable[[], Any]) -> int:
 
 
 def _memory_worker(spec: Dict[str, Any]) -> Dict[str, Any]:
-    """In a fresh process: build ``spec['variant']``, warm up, measure one call (RSS high-water
-    mark, then torch.profiler allocation peak)."""
+    """In a fresh process: build ``spec['variant']``, warm up, measure one call by the RSS
+    high-water mark (if ``spec['rss']``, default True), then one under torch.profiler."""
     from benchmark_gdf import _reset_peak, _rss_now, _rss_peak
 
     torch.set_num_threads(spec['threads'])
@@ -335,19 +335,16 @@ def _memory_worker(spec: Dict[str, Any]) -> Dict[str, Any]:
     model = build_model(cfg)
     batch = make_batch(cfg, spec['ann_file'])
     run_once(model, batch)  # warm-up: lazily loaded kernels, thread pools, cached masks
+    out = count_params(model)
+    if spec.get('rss', True):
+        gc.collect()
+        out['rss_reset_ok'] = _reset_peak()
+        before = _rss_now()
+        run_once(model, batch)
+        out['rss_peak_delta_bytes'] = _rss_peak() - before
     gc.collect()
-    reset_ok = _reset_peak()
-    before = _rss_now()
-    run_once(model, batch)
-    hwm = _rss_peak()
-    gc.collect()
-    peak = profiler_peak(lambda: run_once(model, batch))
-    return dict(
-        count_params(model),
-        alloc_peak_bytes=peak,
-        rss_peak_delta_bytes=hwm - before,
-        rss_reset_ok=reset_ok,
-    )
+    out['alloc_peak_bytes'] = profiler_peak(lambda: run_once(model, batch))
+    return out
 
 
 def measure_memory(spec: Dict[str, Any]) -> Dict[str, Any]:
@@ -388,10 +385,99 @@ def profile_ops(model: torch.nn.Module, batch: Dict[str, Any], top: int = 15) ->
     ]
 
 
+# ----------------------------------------------------------------------------- GDF options
+
+#: GDF configurations timed on the real features (options of ``MoGDEGroundAwareFusion``).
+GDF_OPTIONS: List[Tuple[str, Dict[str, Any]]] = [
+    ('default (s2 D32 h2 e1d1 w7 b8 ffn64 k3)', {}),
+    ('no decoder self-attn', dict(decoder_self_attn=False)),
+    ('h1', dict(num_heads=1)),
+    ('ffn kernel 1', dict(ffn_kernel_size=1)),
+    ('block 16', dict(block_size=16)),
+    ('window 5', dict(window_size=5)),
+    ('D16 h1 ffn32', dict(embed_dims=16, num_heads=1, ffn_channels=32)),
+    ('s4', dict(attn_stride=4)),
+    ('s4, no decoder self-attn', dict(attn_stride=4, decoder_self_attn=False)),
+    (
+        's4 D16 h1 ffn32, no decoder self-attn',
+        dict(attn_stride=4, embed_dims=16, num_heads=1, ffn_channels=32, decoder_self_attn=False),
+    ),
+    ('s1 (full resolution)', dict(attn_stride=1)),
+]
+
+
+def time_gdf_options(
+    use_dcn: bool, ann_file: str, repeats: int, log: Callable[[str], None]
+) -> Dict[str, Any]:
+    """What each GDF option would give: SMOKE + GDE + GDF(option) / SMOKE, measured.
+
+    Per round (round-robin): one full call of SMOKE and of SMOKE + GDE (the real predict path),
+    then every GDF option on the real inputs of the fusion (the neck's stride-4 features and
+    the GDE's ground depth map of the same frame). The estimate of an option is
+    ``(t[SMOKE + GDE] + t[option]) / t[SMOKE]``; the shipped default is also run as a full
+    model in the latency table, so the two can be compared.
+    """
+    from mmdet3d.registry import MODELS
+
+    cfgs = {n: load_config(n, use_dcn) for n in (BASELINE, 'SMOKE + GDE', TARGET)}
+    models = {n: build_model(c) for n, c in cfgs.items()}
+    batches = {n: make_batch(c, ann_file) for n, c in cfgs.items()}
+    captured: Dict[str, Any] = {}
+
+    def grab(_m: torch.nn.Module, args: Tuple[Any, ...]) -> None:
+        captured['args'] = tuple(a.detach().clone() for a in args)
+
+    handle = models[TARGET].fusion.register_forward_pre_hook(grab)
+    run_once(models[TARGET], batches[TARGET])
+    handle.remove()
+    feats, ground = captured['args']
+    del models[TARGET]
+    modules = {
+        name: MODELS.build(dict(type='MoGDEGroundAwareFusion', in_channels=64, **kw)).eval()
+        for name, kw in GDF_OPTIONS
+    }
+    calls: Dict[str, Callable[[], Any]] = {
+        n: (lambda n=n: run_once(models[n], batches[n])) for n in models
+    }
+    for name, module in modules.items():
+        calls[name] = lambda m=module: m(feats, ground)
+    with torch.no_grad():
+        for fn in calls.values():
+            fn()  # warm-up
+        names = list(calls)
+        wall: Dict[str, List[float]] = {n: [] for n in names}
+        for r in range(repeats):
+            order = names[r % len(names) :] + names[: r % len(names)]
+            for n in order:
+                t0 = time.perf_counter()
+                calls[n]()
+                wall[n].append(time.perf_counter() - t0)
+            log(f'  GDF options round {r + 1}/{repeats}')
+    med = {n: statistics.median(ts) for n, ts in wall.items()}
+    rows = []
+    for name, kw in GDF_OPTIONS:
+        rows.append(
+            dict(
+                name=name,
+                kwargs=kw,
+                params=sum(p.numel() for p in modules[name].parameters()),
+                fusion_s=med[name],
+                overhead_latency=(med['SMOKE + GDE'] + med[name]) / med[BASELINE],
+            )
+        )
+    return dict(
+        smoke_s=med[BASELINE],
+        smoke_gde_s=med['SMOKE + GDE'],
+        feats_shape=list(feats.shape),
+        repeats=repeats,
+        rows=rows,
+    )
+
+
 # ----------------------------------------------------------------------------- machine
 
 
-def machine_info(threads: int) -> Dict[str, Any]:
+def machine_info(threads: Sequence[int]) -> Dict[str, Any]:
     """CPU model (``lscpu``), cores, torch version, threads, date, load average."""
     model = platform.processor() or 'unknown'
     try:
@@ -411,7 +497,7 @@ def machine_info(threads: int) -> Dict[str, Any]:
         mmcv=mmcv.__version__,
         mmdet3d=mmdet3d.__version__,
         python=platform.python_version(),
-        threads=threads,
+        threads=list(threads),
         gpu='none (no GPU available to this task: CPU only)',
         date=datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),
         loadavg_start=' '.join(f'{x:.2f}' for x in os.getloadavg()),
@@ -425,38 +511,92 @@ def _mib(b: float) -> str:
     return f'{b / 2**20:.1f}'
 
 
+def _fmt(x: Optional[float], spec: str) -> str:
+    return '-' if x is None else format(x, spec)
+
+
+def setting_key(use_dcn: bool, threads: int) -> str:
+    """Name of one measured setting, e.g. ``'use_dcn=False, threads=1'``."""
+    return f'use_dcn={use_dcn}, threads={threads}'
+
+
 def summarise(result: Dict[str, Any]) -> None:
-    """Add per-model ratios and the headline ``overhead_latency`` / ``overhead_memory``."""
+    """Add per-model ratios and the headline ``overhead_latency`` / ``overhead_memory``.
+
+    The headline is the ``use_dcn=False`` setting at the first ``--threads`` value."""
     for setting in result['settings'].values():
         lat, mem = setting.get('latency'), setting.get('memory')
+        setting['ratios'] = {}
         for name in VARIANTS:
             r: Dict[str, float] = {}
             if lat:
                 r['latency_ratio'] = lat[name]['wall_s'] / lat[BASELINE]['wall_s']
                 r['cpu_ratio'] = lat[name]['cpu_s'] / lat[BASELINE]['cpu_s']
             if mem:
-                r['memory_ratio'] = (
-                    mem[name]['alloc_peak_bytes'] / mem[BASELINE]['alloc_peak_bytes']
+                base, m = mem[BASELINE], mem[name]
+                r['memory_ratio'] = m['alloc_peak_bytes'] / base['alloc_peak_bytes']
+                r['memory_total_ratio'] = (m['alloc_peak_bytes'] + m['weight_bytes']) / (
+                    base['alloc_peak_bytes'] + base['weight_bytes']
                 )
-                r['memory_total_ratio'] = (
-                    mem[name]['alloc_peak_bytes'] + mem[name]['weight_bytes']
-                ) / (mem[BASELINE]['alloc_peak_bytes'] + mem[BASELINE]['weight_bytes'])
-                r['rss_ratio'] = (
-                    mem[name]['rss_peak_delta_bytes'] / mem[BASELINE]['rss_peak_delta_bytes']
-                )
-            setting.setdefault('ratios', {})[name] = r
-    strict = result['settings'].get('use_dcn=False', {}).get('ratios', {}).get(TARGET, {})
-    result['overhead_latency'] = strict.get('latency_ratio')
-    result['overhead_memory'] = strict.get('memory_ratio')
+                if 'rss_peak_delta_bytes' in m:
+                    r['rss_ratio'] = m['rss_peak_delta_bytes'] / base['rss_peak_delta_bytes']
+            setting['ratios'][name] = r
+    head = result['settings'].get(result['headline_setting'], {}).get('ratios', {}).get(TARGET, {})
+    result['overhead_latency'] = head.get('latency_ratio')
+    result['overhead_memory'] = head.get('memory_ratio')
+    result['overhead_latency_by_setting'] = {
+        k: s['ratios'][TARGET].get('latency_ratio') for k, s in result['settings'].items()
+    }
     result['goal'] = GOAL
-    result['goal_met'] = dict(
-        latency=None if strict.get('latency_ratio') is None else strict['latency_ratio'] <= GOAL,
-        memory=None if strict.get('memory_ratio') is None else strict['memory_ratio'] <= GOAL,
+    result['goal_met'] = {
+        k: None if result[f'overhead_{k}'] is None else result[f'overhead_{k}'] <= GOAL
+        for k in ('latency', 'memory')
+    }
+
+
+def _model_table(setting: Dict[str, Any]) -> List[str]:
+    lat, mem, rat = setting.get('latency'), setting.get('memory'), setting['ratios']
+    lines = [
+        '| model | params | wall s | x SMOKE | CPU s | x SMOKE | alloc peak MiB | x SMOKE '
+        '| + weights MiB | x SMOKE | RSS peak MiB | x SMOKE |',
+        '|---|---|---|---|---|---|---|---|---|---|---|---|',
+    ]
+    for name in VARIANTS:
+        r, lt, mm = rat[name], (lat or {}).get(name, {}), (mem or {}).get(name, {})
+        cells = [
+            name,
+            f'{setting["params"][name]:,}',
+            _fmt(lt.get('wall_s'), '.3f'),
+            _fmt(r.get('latency_ratio'), '.3f'),
+            _fmt(lt.get('cpu_s'), '.3f'),
+            _fmt(r.get('cpu_ratio'), '.3f'),
+            _mib(mm['alloc_peak_bytes']) if mm else '-',
+            _fmt(r.get('memory_ratio'), '.3f'),
+            _mib(mm['alloc_peak_bytes'] + mm['weight_bytes']) if mm else '-',
+            _fmt(r.get('memory_total_ratio'), '.3f'),
+            _mib(mm['rss_peak_delta_bytes']) if 'rss_peak_delta_bytes' in mm else '-',
+            _fmt(r.get('rss_ratio'), '.3f'),
+        ]
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    return lines
+
+
+def _stage_table(lat: Dict[str, Any]) -> List[str]:
+    lines = ['| stage | ' + ' | '.join(VARIANTS) + ' |', '|---|' + '---|' * len(VARIANTS)]
+    for s in STAGES:
+        if not any(s in lat[n]['stages'] for n in VARIANTS):
+            continue
+        cells = [
+            _fmt(lat[n]['stages'][s] * 1e3 if s in lat[n]['stages'] else None, '.1f')
+            for n in VARIANTS
+        ]
+        lines.append(f'| {s} | ' + ' | '.join(cells) + ' |')
+    decode = ' | '.join(f'{lat[n]["decode_s"] * 1e3:.1f}' for n in VARIANTS)
+    lines.append(f'| decode + glue | {decode} |')
+    lines.append(
+        '| **total** | ' + ' | '.join(f'{lat[n]["wall_s"] * 1e3:.1f}' for n in VARIANTS) + ' |'
     )
-
-
-def _fmt(x: Optional[float], spec: str) -> str:
-    return '-' if x is None else format(x, spec)
+    return lines
 
 
 def markdown(result: Dict[str, Any]) -> str:
@@ -468,92 +608,85 @@ def markdown(result: Dict[str, Any]) -> str:
         f'Written by `{m["command"]}` on {m["date"]}.',
         '',
         f'Machine: {m["cpu_count"]}-core CPU, {m["cpu_model"]}; torch {m["torch"]}, mmcv '
-        f'{m["mmcv"]}, mmdet3d {m["mmdet3d"]}, Python {m["python"]}; {m["threads"]} torch '
-        f'thread(s). **No GPU is available to this task: every figure is CPU.** The machine '
-        f'was shared with other jobs (load average {m["loadavg_start"]} at the start, '
-        f'{m.get("loadavg_end", "?")} at the end, on {m["cpu_count"]} cores): absolute times '
-        'are indicative only; the ratios, measured side by side in one run, are what count.',
+        f'{m["mmcv"]}, mmdet3d {m["mmdet3d"]}, Python {m["python"]}; torch threads '
+        f'{", ".join(str(t) for t in m["threads"])} (one setting each, see below). **No GPU is '
+        'available to this task: every figure is CPU.** The machine was shared with other jobs '
+        f'(load average {m["loadavg_start"]} at the start, {m.get("loadavg_end", "?")} at the '
+        f'end, on {m["cpu_count"]} cores): absolute times are indicative only; the ratios, '
+        'measured side by side in one run, are what count.',
         '',
-        f'Input: kitti_mini frame {m["frame"]} through each config\'s own test pipeline '
+        f"Input: kitti_mini frame {m['frame']} through each config's own test pipeline "
         '(1280 x 384), batch 1, eval mode, `torch.no_grad()`, `model.test_step` (data '
         'preprocessor + backbone + neck + GDE + fusion + SMOKE head + box decoding). Models '
         'built from the configs through the registry (`backbone.init_cfg=None`, random '
-        'weights).',
+        'weights). Memory is measured at the first thread count.',
         '',
         '## Result',
         '',
     ]
     ol, om = result.get('overhead_latency'), result.get('overhead_memory')
+    met = result['goal_met']
     lines += [
-        f'- `overhead_latency` (SMOKE + GDE + GDF / SMOKE, `use_dcn=False`, median wall time): '
-        f'**{_fmt(ol, ".3f")}** (goal <= {GOAL}: '
-        f'{"met" if result["goal_met"]["latency"] else "NOT met"})',
-        f'- `overhead_memory` (same, peak extra tensor memory of one call): '
-        f'**{_fmt(om, ".3f")}** (goal <= {GOAL}: '
-        f'{"met" if result["goal_met"]["memory"] else "NOT met"})',
+        f'Headline setting: `{result["headline_setting"]}`.',
         '',
+        f'- `overhead_latency` (SMOKE + GDE + GDF / SMOKE, median wall time): '
+        f'**{_fmt(ol, ".3f")}** (goal <= {GOAL}: {"met" if met["latency"] else "NOT met"})',
+        f'- `overhead_memory` (same, peak extra tensor memory of one call): '
+        f'**{_fmt(om, ".3f")}** (goal <= {GOAL}: {"met" if met["memory"] else "NOT met"})',
     ]
+    for k, v in result['overhead_latency_by_setting'].items():
+        lines.append(f'- latency ratio at `{k}`: {_fmt(v, ".3f")}')
+    lines.append('')
     for key, setting in result['settings'].items():
-        lat, mem, rat = setting.get('latency'), setting.get('memory'), setting['ratios']
-        reps = setting.get('repeats')
         lines += [
-            f'## `{key}`' + (' (published DLANeck, mmcv DCN)' if key == 'use_dcn=True' else ''),
+            f'## `{key}`' + (' (published DLANeck, mmcv DCN)' if 'use_dcn=True' in key else ''),
             '',
-            f'Median of {reps} round-robin rounds. "wall" = latency per image; "CPU" = process '
-            'CPU time (both threads); "alloc peak" = peak extra tensor memory of one call '
-            '(torch.profiler, exact); "+ weights" adds parameters and buffers; "RSS peak" = '
-            'resident-set high-water mark of a plain call (cross-check).',
+            f'Median of {setting["repeats"]} round-robin rounds. "wall" = latency per image; '
+            '"CPU" = process CPU time (all threads); "alloc peak" = peak extra tensor memory of '
+            'one call (torch.profiler, exact); "+ weights" adds parameters and buffers; "RSS '
+            'peak" = resident-set high-water mark of a plain call (cross-check).',
             '',
-            '| model | params | wall s | x SMOKE | CPU s | x SMOKE | alloc peak MiB | x SMOKE '
-            '| + weights MiB | x SMOKE | RSS peak MiB | x SMOKE |',
-            '|---|---|---|---|---|---|---|---|---|---|---|---|',
         ]
-        for name in VARIANTS:
-            r = rat[name]
-            lt = lat[name] if lat else {}
-            mm = mem[name] if mem else {}
-            lines.append(
-                f'| {name} | {mm.get("params", setting.get("params", {}).get(name, 0)):,} | '
-                f'{_fmt(lt.get("wall_s"), ".3f")} | {_fmt(r.get("latency_ratio"), ".3f")} | '
-                f'{_fmt(lt.get("cpu_s"), ".3f")} | {_fmt(r.get("cpu_ratio"), ".3f")} | '
-                + (
-                    f'{_mib(mm["alloc_peak_bytes"])} | {r["memory_ratio"]:.3f} | '
-                    f'{_mib(mm["alloc_peak_bytes"] + mm["weight_bytes"])} | '
-                    f'{r["memory_total_ratio"]:.3f} | {_mib(mm["rss_peak_delta_bytes"])} | '
-                    f'{r["rss_ratio"]:.3f} |'
-                    if mm
-                    else '- | - | - | - | - | - |'
-                )
-            )
-        if lat:
+        lines += _model_table(setting)
+        if setting.get('latency'):
             lines += [
                 '',
-                f'Stage breakdown (`{key}`, median wall ms per stage over the same rounds; '
-                'forward hooks; "decode + glue" = total minus the hooked stages):',
+                f'Stage breakdown (`{key}`): median wall ms of each stage over the same calls '
+                '(forward hooks); "GDE (whole)" includes its pose head, "fusion (whole)" its '
+                'GDF parts; "decode + glue" = total minus the top-level stages (SMOKE\'s box '
+                'decoding, Python between modules).',
                 '',
             ]
-            stage_names = [
-                s
-                for s in STAGES
-                if any(s in lat[n]['stages'] for n in VARIANTS) and s != 'fusion (whole)'
-            ]
-            stage_names.insert(stage_names.index('GDE (whole)') + 1, 'fusion (whole)')
-            lines.append('| stage | ' + ' | '.join(VARIANTS) + ' |')
-            lines.append('|---|' + '---|' * len(VARIANTS))
-            for s in stage_names:
-                cells = [
-                    _fmt(lat[n]['stages'].get(s, None) and lat[n]['stages'][s] * 1e3, '.1f')
-                    for n in VARIANTS
-                ]
-                lines.append(f'| {s} | ' + ' | '.join(cells) + ' |')
-            cells = [f'{lat[n]["decode_s"] * 1e3:.1f}' for n in VARIANTS]
-            lines.append('| decode + glue | ' + ' | '.join(cells) + ' |')
-            cells = [f'{lat[n]["wall_s"] * 1e3:.1f}' for n in VARIANTS]
-            lines.append('| **total** | ' + ' | '.join(cells) + ' |')
+            lines += _stage_table(setting['latency'])
+        lines.append('')
+    opts = result.get('gdf_options')
+    if opts:
+        lines += [
+            f'## GDF options (`{result["gdf_options_setting"]}`), measured',
+            '',
+            f'Median of {opts["repeats"]} round-robin rounds: SMOKE '
+            f'{opts["smoke_s"] * 1e3:.0f} ms and SMOKE + GDE {opts["smoke_gde_s"] * 1e3:.0f} ms '
+            'as full calls, each `MoGDEGroundAwareFusion` option alone on the real fusion inputs '
+            f"(features {tuple(opts['feats_shape'])} and the GDE's ground depth map of the same "
+            'frame). Estimate = (SMOKE + GDE + option) / SMOKE. sN = `attn_stride`, '
+            'D = `embed_dims`, h = `num_heads`, eXdY = encoder / decoder layers, w = '
+            '`window_size`, b = `block_size`, ffn = `ffn_channels`, k = `ffn_kernel_size`.',
+            '',
+            '| option | kwargs | GDF params | GDF ms | est. overhead_latency | <= goal |',
+            '|---|---|---|---|---|---|',
+        ]
+        for r in opts['rows']:
+            kw = ', '.join(f'{k}={v}' for k, v in r['kwargs'].items()) or '(defaults)'
+            lines.append(
+                f'| {r["name"]} | `{kw}` | {r["params"]:,} | {r["fusion_s"] * 1e3:.1f} | '
+                f'{r["overhead_latency"]:.3f} | {"yes" if r["overhead_latency"] <= GOAL else "no"}'
+                ' |'
+            )
         lines.append('')
     if result.get('profile'):
         lines += [
-            f'## torch.profiler: top operators of {TARGET} (`use_dcn=False`, one call)',
+            f'## torch.profiler: top operators of {TARGET} (`{result["profile_setting"]}`, '
+            'one call)',
             '',
             '| operator | calls | self CPU ms | share |',
             '|---|---|---|---|',
@@ -568,63 +701,55 @@ def markdown(result: Dict[str, Any]) -> str:
         lines += [
             '## GDF alone at growing sizes: window attention vs dense masked attention',
             '',
-            'From `tools/benchmark_gdf.py` (`run_scaling`, its own timing and memory method: '
-            'RSS high-water mark of a fresh process), run inside this benchmark. The window '
-            "attention's time and memory per token stay flat as N grows 64x (linear cost); the "
-            'dense reference grows as N^2 and is skipped where its estimated peak exceeds the '
-            'limit (at 96 x 320 it would need about 20 GB, more than this machine has).',
+            'From `tools/benchmark_gdf.py` (`run_scaling`, with its own timing and memory '
+            f'method), run inside this benchmark at {m["threads"][0]} thread(s). Time and '
+            'memory per token of the window attention stay flat (memory exactly: the bytes per '
+            'token column) as N grows 64x: linear cost. The dense reference grows as N^2 and is '
+            "skipped where its estimated peak exceeds the limit (at 96 x 320, the GDF's "
+            'full-resolution grid, it would need about 20 GB; this machine has 23 GB in all).',
             '',
         ]
-        lines += result['gdf_scaling_md']
+        scaling_md = list(result['gdf_scaling_md'])
+        while scaling_md and not scaling_md[0].strip():
+            scaling_md.pop(0)
+        lines += scaling_md
         lines.append('')
     lines += [
         '## Method',
         '',
-        '- Latency: the four models of one DCN setting live in one process and are called '
+        '- Latency: the four models of one setting live in one process and are called '
         'round-robin (each round calls each model once, the starting model rotating), after '
         'one warm-up call each, so load from other jobs hits all four alike; medians over the '
-        'rounds. The ratio of medians is the figure; the CPU-time ratio is a cross-check that '
-        'is less sensitive to waiting for a shared core.',
+        'rounds. The ratio of medians is the figure; the CPU-time ratio is a cross-check.',
+        '- Threads: on a loaded 2-core machine, two torch threads make every parallel operator '
+        'wait at its barrier for a thread that may be descheduled; that costs many small '
+        'operators (the GDF has hundreds of them, mostly on 48 x 160 tokens) more than a few '
+        'large convolutions, so the 2-thread ratio is inflated by the load. One thread has no '
+        'barrier and gives the ratio of the work itself.',
         '- Peak memory (`alloc peak`): each model in a fresh subprocess; after one warm-up '
         'call, one call runs under `torch.profiler.profile(profile_memory=True)`; the running '
-        'sum of the recorded allocations and frees (bytes requested from torch\'s CPU '
+        "sum of the recorded allocations and frees (bytes requested from torch's CPU "
         'allocator), maximised over the call, is the extra tensor memory the call needs at its '
         'peak. It excludes the weights and the input (allocated before; "+ weights" adds the '
-        'parameters and buffers) and allocations made outside torch\'s allocator (none of '
-        'note here). It is exact and repeatable, unlike RSS, which is why it is the headline. '
-        'RSS cross-check: `VmHWM` reset through `/proc/self/clear_refs` just before a plain '
-        'call, minus `VmRSS` just before, with `MALLOC_MMAP_THRESHOLD_=131072` so freed large '
-        'blocks go back to the OS.',
+        "parameters and buffers) and allocations made outside torch's allocator. It is exact "
+        'and repeatable, unlike RSS, which is why it is the headline. RSS cross-check '
+        '(`use_dcn=False` only, to save time): `VmHWM` reset through `/proc/self/clear_refs` '
+        'just before a plain call, minus `VmRSS` just before, with '
+        '`MALLOC_MMAP_THRESHOLD_=131072` so that freed large blocks go back to the OS.',
         '- Parameters: `sum(p.numel())` of the built model.',
     ]
     return '\n'.join(lines) + '\n'
 
 
 def print_table(result: Dict[str, Any]) -> None:
-    """A compact table on stdout."""
+    """The model tables and the headline on stdout."""
     for key, setting in result['settings'].items():
-        lat, mem, rat = setting.get('latency'), setting.get('memory'), setting['ratios']
         print(f'\n{key}')
-        print(
-            f'{"model":28s} {"params":>11s} {"wall s":>8s} {"x":>6s} {"cpu s":>8s} {"x":>6s} '
-            f'{"alloc MiB":>10s} {"x":>6s} {"rss MiB":>8s} {"x":>6s}'
-        )
-        for name in VARIANTS:
-            lt = lat[name] if lat else {}
-            mm = mem[name] if mem else {}
-            r = rat[name]
-            print(
-                f'{name:28s} {mm.get("params", 0):>11,d} {_fmt(lt.get("wall_s"), "8.3f")} '
-                f'{_fmt(r.get("latency_ratio"), "6.3f")} {_fmt(lt.get("cpu_s"), "8.3f")} '
-                f'{_fmt(r.get("cpu_ratio"), "6.3f")} '
-                f'{_mib(mm["alloc_peak_bytes"]) if mm else "-":>10s} '
-                f'{_fmt(r.get("memory_ratio"), "6.3f")} '
-                f'{_mib(mm["rss_peak_delta_bytes"]) if mm else "-":>8s} '
-                f'{_fmt(r.get("rss_ratio"), "6.3f")}'
-            )
+        print('\n'.join(_model_table(setting)))
     print(
         f'\noverhead_latency = {_fmt(result["overhead_latency"], ".3f")}, '
-        f'overhead_memory = {_fmt(result["overhead_memory"], ".3f")} (goal <= {GOAL})'
+        f'overhead_memory = {_fmt(result["overhead_memory"], ".3f")} (goal <= {GOAL}; '
+        f'{result["headline_setting"]})'
     )
 
 
@@ -632,19 +757,20 @@ def print_table(result: Dict[str, Any]) -> None:
 
 
 def _gdf_scaling(args: argparse.Namespace) -> Tuple[Dict[str, Any], List[str]]:
+    """``tools/benchmark_gdf.py``'s scaling section, and its markdown table lines."""
     import benchmark_gdf
 
     ns = argparse.Namespace(
         rounds=args.gdf_rounds,
-        threads=args.threads,
+        threads=args.threads[0],
         heads=2,
-        sizes=[tuple(int(v) for v in s.split('x')) for s in args.gdf_sizes.split(',')],
+        sizes=args.gdf_sizes,
         dense_limit_gb=args.dense_limit_gb,
     )
     scaling = benchmark_gdf.run_scaling(ns)
     meta = dict(
         torch=torch.__version__,
-        threads=args.threads,
+        threads=args.threads[0],
         cpu_count=os.cpu_count(),
         rounds=args.gdf_rounds,
         loadavg=' '.join(f'{x:.2f}' for x in os.getloadavg()),
@@ -652,62 +778,96 @@ def _gdf_scaling(args: argparse.Namespace) -> Tuple[Dict[str, Any], List[str]]:
     )
     text = benchmark_gdf._markdown(dict(meta=meta, scaling=scaling)).splitlines()
     start = next(i for i, line in enumerate(text) if line.startswith('## Scaling'))
-    return scaling, [line for line in text[start + 1 :]]
+    return scaling, text[start + 1 :]
+
+
+def _int_list(text: str, what: str) -> List[int]:
+    try:
+        values = [int(v) for v in text.split(',') if v.strip()]
+    except ValueError as err:
+        raise SystemExit(f'{what} must be comma separated integers, got {text!r}') from err
+    if not values or min(values) < 1:
+        raise SystemExit(f'{what} must be integers >= 1, got {text!r}')
+    return values
+
+
+SECTIONS = ('dcn', 'nodcn', 'memory', 'options', 'profile', 'gdf')
 
 
 def main(argv: Optional[Sequence[str]] = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--json', action='store_true', help='print one JSON object')
-    parser.add_argument('--repeats', type=int, default=9, help='rounds, use_dcn=False')
+    parser.add_argument('--json', action='store_true', help='print one JSON object on stdout')
+    parser.add_argument('--repeats', type=int, default=7, help='rounds, use_dcn=False')
     parser.add_argument('--dcn-repeats', type=int, default=3, help='rounds, use_dcn=True')
-    parser.add_argument('--threads', type=int, default=2, help='torch.set_num_threads')
+    parser.add_argument(
+        '--threads',
+        default='1,2',
+        help='torch.set_num_threads, comma separated: use_dcn=False is timed at each, '
+        'everything else at the first; the headline is use_dcn=False at the first',
+    )
     parser.add_argument('--frame', default=DEFAULT_FRAME, help='kitti_mini frame id')
     parser.add_argument(
         '--sections',
-        default='dcn,nodcn,memory,profile,gdf',
-        help='comma separated: dcn (use_dcn=True), nodcn, memory, profile, gdf (GDF scaling)',
+        default=','.join(SECTIONS),
+        help='comma separated: dcn (time use_dcn=True), nodcn (time use_dcn=False), memory, '
+        'options (GDF options), profile (torch.profiler ops), gdf (GDF scaling)',
     )
     parser.add_argument('--gdf-sizes', default='24x80,48x160,96x320,192x640')
     parser.add_argument('--gdf-rounds', type=int, default=3)
     parser.add_argument('--dense-limit-gb', type=float, default=4.0)
     parser.add_argument('--out', default=os.path.join(ROOT, 'docs', 'benchmarks.md'))
     parser.add_argument('--worker', help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
+    raw_argv = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(raw_argv)
 
     if args.worker is not None:
         print(json.dumps(_memory_worker(json.loads(args.worker))))
         return
     sections = {s.strip() for s in args.sections.split(',') if s.strip()}
-    unknown = sections - {'dcn', 'nodcn', 'memory', 'profile', 'gdf'}
+    unknown = sections - set(SECTIONS)
     if unknown:
-        raise SystemExit(f'unknown --sections {sorted(unknown)}')
+        raise SystemExit(f'unknown --sections {sorted(unknown)}; choose from {SECTIONS}')
     if args.repeats < 1 or args.dcn_repeats < 1:
         raise SystemExit('--repeats and --dcn-repeats must be >= 1')
+    args.threads = _int_list(args.threads, '--threads')
+    try:
+        args.gdf_sizes = [tuple(int(v) for v in s.split('x')) for s in args.gdf_sizes.split(',')]
+    except ValueError as err:
+        raise SystemExit(
+            f'--gdf-sizes must look like 24x80,48x160, got {args.gdf_sizes!r}'
+        ) from err
+
+    # stdout carries only the table / the JSON: everything else (mmengine's dataset log too)
+    # goes to stderr.
+    real_stdout, sys.stdout = sys.stdout, sys.stderr
 
     def log(msg: str) -> None:
         print(f'[{time.strftime("%H:%M:%S")}] {msg}', file=sys.stderr, flush=True)
 
-    torch.set_num_threads(args.threads)
+    t_start = time.perf_counter()
     torch.manual_seed(0)
     _register()
     meta = machine_info(args.threads)
-    cmd = ['python', 'tools/benchmark.py'] + list(sys.argv[1:] if argv is None else argv)
-    meta['command'] = shlex.join(cmd)
+    meta['command'] = shlex.join(['python', 'tools/benchmark.py'] + raw_argv)
     meta['frame'] = args.frame
-    result: Dict[str, Any] = dict(meta=meta, settings={})
+    t0 = args.threads[0]
+    result: Dict[str, Any] = dict(meta=meta, settings={}, headline_setting=setting_key(False, t0))
     tmp = tempfile.mkdtemp(prefix='mogde_bench_')
     ann_file = _write_info_file(args.frame, tmp)
 
-    for use_dcn in (True, False):
-        key = f'use_dcn={use_dcn}'
+    plan = [(True, t0)] + [(False, t) for t in args.threads]
+    for use_dcn, threads in plan:
+        key = setting_key(use_dcn, threads)
         do_time = ('dcn' if use_dcn else 'nodcn') in sections
-        do_mem = 'memory' in sections
+        do_mem = 'memory' in sections and threads == t0
         if not (do_time or do_mem):
             continue
-        setting: Dict[str, Any] = dict(repeats=args.dcn_repeats if use_dcn else args.repeats)
+        torch.set_num_threads(threads)
+        reps = args.dcn_repeats if use_dcn else args.repeats
+        setting: Dict[str, Any] = dict(use_dcn=use_dcn, threads=threads, repeats=reps)
+        cfgs = {n: load_config(n, use_dcn) for n in VARIANTS}
         if do_time:
             log(f'{key}: building the four models')
-            cfgs = {n: load_config(n, use_dcn) for n in VARIANTS}
             models = {n: build_model(c) for n, c in cfgs.items()}
             batches = {n: make_batch(c, ann_file) for n, c in cfgs.items()}
             ref = batches[BASELINE]['inputs']['img'][0]
@@ -715,25 +875,36 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
                 if not torch.equal(b['inputs']['img'][0], ref):
                     raise RuntimeError(f'{n}: its test pipeline gives another image than SMOKE')
             setting['params'] = {n: count_params(m)['params'] for n, m in models.items()}
-            log(f'{key}: timing, {setting["repeats"]} rounds')
-            setting['latency'] = time_models(models, batches, setting['repeats'], log)
-            if not use_dcn and 'profile' in sections:
-                log('profiling SMOKE + GDE + GDF')
+            log(f'{key}: timing, {reps} rounds')
+            setting['latency'] = time_models(models, batches, reps, log)
+            if not use_dcn and threads == t0 and 'profile' in sections:
+                log(f'{key}: torch.profiler of {TARGET}')
                 result['profile'] = profile_ops(models[TARGET], batches[TARGET])
+                result['profile_setting'] = key
             del models, batches
             gc.collect()
+        else:
+            setting['params'] = {n: count_params(build_model(c))['params'] for n, c in cfgs.items()}
         if do_mem:
             setting['memory'] = {}
             for n in VARIANTS:
-                log(f'{key}: memory of {n} (subprocess)')
-                setting['memory'][n] = measure_memory(
-                    dict(variant=n, use_dcn=use_dcn, threads=args.threads, ann_file=ann_file)
+                log(f'{key}: memory of {n} (fresh subprocess)')
+                spec = dict(
+                    variant=n, use_dcn=use_dcn, threads=threads, ann_file=ann_file, rss=not use_dcn
                 )
+                setting['memory'][n] = measure_memory(spec)
         result['settings'][key] = setting
+    if 'options' in sections:
+        torch.set_num_threads(t0)
+        log(f'GDF options at {setting_key(False, t0)}')
+        result['gdf_options'] = time_gdf_options(False, ann_file, args.repeats, log)
+        result['gdf_options_setting'] = setting_key(False, t0)
     if 'gdf' in sections:
+        torch.set_num_threads(t0)
         log('GDF scaling (tools/benchmark_gdf.py run_scaling)')
         result['gdf_scaling'], result['gdf_scaling_md'] = _gdf_scaling(args)
     meta['loadavg_end'] = ' '.join(f'{x:.2f}' for x in os.getloadavg())
+    meta['run_minutes'] = (time.perf_counter() - t_start) / 60
     summarise(result)
 
     text = markdown(result)
@@ -741,7 +912,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
         with open(args.out, 'w') as f:
             f.write(text)
-        log(f'written {args.out}')
+        log(f'written {args.out} ({meta["run_minutes"]:.1f} min)')
+    sys.stdout = real_stdout
     if args.json:
         out = {k: v for k, v in result.items() if k != 'gdf_scaling_md'}
         print(json.dumps(out, indent=2))

@@ -28,9 +28,10 @@ when it grew during the forward; the table marks a figure that is just an upper 
 
 Usage::
 
-    python tools/benchmark_gdf.py                 # both sections, writes docs/benchmarks_gdf.md
+    python tools/benchmark_gdf.py                 # both sections at 1 and 2 threads,
+                                                  # writes docs/benchmarks_gdf.md (~1 h here)
     python tools/benchmark_gdf.py --json          # JSON on stdout instead of the tables
-    python tools/benchmark_gdf.py --sections budget --threads 1 --rounds 7
+    python tools/benchmark_gdf.py --sections budget --threads 2 --rounds 7
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ import statistics
 import subprocess
 import sys
 import time
+import warnings
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -260,30 +262,40 @@ def _worker(spec: Dict[str, Any]) -> Dict[str, Any]:
     peak_after = _rss_peak()
     del out
     gc.collect()
-    return dict(
+    result = dict(
         peak_delta=peak_after - before,
         valid=peak_after > peak_before,
         tensor_peak=_tensor_peak(full),
     )
+    if spec.get('train'):
+        result['train_tensor_peak'] = _tensor_peak(full, train=True)
+    return result
 
 
-def _tensor_peak(fn: Callable[[], Any]) -> int:
-    """Peak bytes of live CPU tensors during ``fn()`` beyond those alive when it starts, from
-    the torch profiler's memory timeline (allocations and frees of every tensor, in time order;
-    independent of the allocator, of fragmentation and of threads)."""
+def _tensor_peak(fn: Callable[[], Any], train: bool = False) -> int:
+    """Peak bytes of live CPU tensors during ``fn()`` (``train``: forward + backward of the sum
+    of all outputs) beyond those alive when it starts, from the torch profiler's memory timeline
+    (allocations and frees of every tensor, in time order; independent of the allocator and of
+    fragmentation)."""
     import tempfile
 
     from torch.profiler import ProfilerActivity, profile
+    from torch.utils._pytree import tree_flatten
 
     with profile(
         activities=[ProfilerActivity.CPU], profile_memory=True, record_shapes=True, with_stack=True
     ) as prof:
-        with torch.no_grad():
+        with torch.set_grad_enabled(train):
             out = fn()
+            if train:
+                leaves = [t for t in tree_flatten(out)[0] if isinstance(t, torch.Tensor)]
+                sum(t.float().sum() for t in leaves).backward()
         del out
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, 'timeline.json')
-        prof.export_memory_timeline(path, device='cpu')
+        with warnings.catch_warnings():  # deprecated in favour of a CUDA-only API
+            warnings.simplefilter('ignore', FutureWarning)
+            prof.export_memory_timeline(path, device='cpu')
         with open(path) as f:
             _, sizes = json.load(f)
     totals = [sum(row) for row in sizes]
@@ -303,8 +315,14 @@ def _measure_memory(spec: Dict[str, Any]) -> Dict[str, Any]:
 
 
 def _fmt_mem(m: Dict[str, Any]) -> str:
+    """'tensor peak / RSS peak' in MiB."""
     mib = m['peak_delta'] / 2**20
-    return f'{mib:.1f}' if m['valid'] else f'<= {mib:.1f}'
+    rss = f'{mib:.1f}' if m['valid'] else f'<= {mib:.1f}'
+    return f'{m["tensor_peak"] / 2**20:.1f} / {rss}'
+
+
+def _mib_ratio(m: Dict[str, Any], ref: Dict[str, Any], key: str) -> str:
+    return f'{m[key] / 2**20:.1f} ({m[key] / ref[key]:.3f})'
 
 
 # ----------------------------------------------------------------------------- sections
@@ -385,12 +403,19 @@ def run_budget(args: argparse.Namespace) -> Dict[str, Any]:
     med_cpu = {name: statistics.median(ts) for name, ts in cpu.items()}
     t_gde, c_gde = med.get('GDE', 0.0), med_cpu.get('GDE', 0.0)
     with_gde = gde is not None
-    smoke_mem = _measure_memory(dict(kind='smoke', threads=args.threads))
+    smoke_mem = _measure_memory(dict(kind='smoke', train=True, threads=args.threads))
     rows = []
     for name, t, kw in VARIANTS:
         mem = _measure_memory(
-            dict(kind='smoke', fusion=dict(type=t, kwargs=kw), gde=with_gde, threads=args.threads)
+            dict(
+                kind='smoke',
+                fusion=dict(type=t, kwargs=kw),
+                gde=with_gde,
+                train=True,
+                threads=args.threads,
+            )
         )
+        print(f'budget memory {name} done', file=sys.stderr)
         params = sum(p.numel() for p in fusions[name].parameters())
         rows.append(
             dict(
@@ -404,7 +429,9 @@ def run_budget(args: argparse.Namespace) -> Dict[str, Any]:
                 total_ratio=(med['SMOKE'] + t_gde + med[name]) / med['SMOKE'],
                 cpu_total_ratio=(med_cpu['SMOKE'] + c_gde + med_cpu[name]) / med_cpu['SMOKE'],
                 mem=mem,
-                mem_ratio=mem['peak_delta'] / smoke_mem['peak_delta'],
+                tensor_ratio=mem['tensor_peak'] / smoke_mem['tensor_peak'],
+                rss_ratio=mem['peak_delta'] / smoke_mem['peak_delta'],
+                train_ratio=mem['train_tensor_peak'] / smoke_mem['train_tensor_peak'],
             )
         )
     return dict(
@@ -421,32 +448,62 @@ def run_budget(args: argparse.Namespace) -> Dict[str, Any]:
 
 
 def _markdown(result: Dict[str, Any]) -> str:
-    lines = ['# GDF benchmarks', '', 'Written by `python tools/benchmark_gdf.py`.']
     meta = result['meta']
+    lines = ['# GDF benchmarks', '', f'Written by `{meta["command"]}`.']
     lines += [
         '',
-        f'torch {meta["torch"]}, {meta["threads"]} thread(s), {meta["cpu_count"]} CPU(s) visible, '
-        f'rounds = {meta["rounds"]}, load average at start {meta["loadavg"]}. Times are medians '
-        'of interleaved runs in one process; absolute CPU times are indicative only, compare '
-        'the ratios. Peak memory = RSS high-water mark of a fresh process during one forward '
-        'pass (high-water mark reset just before) minus its RSS just before (`<=`: the mark '
-        'did not move, an upper bound).',
+        f'torch {meta["torch"]}, {meta["cpu_count"]} CPU(s) visible, rounds = {meta["rounds"]}. '
+        'Times are medians of interleaved runs in one process; absolute CPU times are '
+        'indicative only, compare the ratios. On a machine shared with other jobs (load '
+        'average above the core count) 2-thread timings of small operators are dominated by '
+        'waits for a descheduled OpenMP thread; the 1-thread ratios are then the reliable ones.',
+        '',
+        'Memory, each in a fresh process, beyond what was alive before the pass: **tensors** = '
+        "peak bytes of live tensors from the torch profiler's memory timeline (deterministic "
+        'and independent of the allocator and fragmentation; per-thread kernel buffers make it '
+        'differ slightly between thread counts); **RSS** = resident-set '
+        'high-water mark during the pass (reset just before) minus the RSS before it: what the '
+        'OS saw, allocator caching and fragmentation included, so it varies between repeats '
+        '(about +-15 % seen for SMOKE here; `<=`: the mark did not move, an upper bound).',
+    ]
+    summary = []
+    for run in result['runs']:
+        for r in run.get('budget', {}).get('rows', []):
+            if r['name'].endswith('(default)') and r['type'] == 'MoGDEGroundAwareFusion':
+                summary.append(
+                    f'{run["threads"]} thread(s): SMOKE + GDE + GDF = {r["total_ratio"]:.3f} x '
+                    f'SMOKE in time ({r["cpu_total_ratio"]:.3f} in CPU time), '
+                    f'{r["tensor_ratio"]:.3f} x in inference peak tensor memory, '
+                    f'{r["train_ratio"]:.3f} x in training peak tensor memory'
+                )
+    if summary:
+        lines += ['', 'Default GDF (`MoGDEGroundAwareFusion()`): ' + '; '.join(summary) + '.']
+    for run in result['runs']:
+        lines += _markdown_run(run, meta)
+    return '\n'.join(lines) + '\n'
+
+
+def _markdown_run(result: Dict[str, Any], meta: Dict[str, Any]) -> List[str]:
+    lines = [
+        '',
+        f'## {result["threads"]} thread(s) (load average at start: {result["loadavg"]})',
     ]
     if 'scaling' in result:
         s = result['scaling']
         lines += [
             '',
-            '## Scaling: window attention vs dense masked attention, and the GDF neck',
+            '### Scaling: window attention vs dense masked attention, and the GDF neck',
             '',
             f'Attention: C = {s["channels"]} in {s["heads"]} heads, window {s["window_size"]}, '
-            f'block {s["block_size"]}, float32, batch 1. Dense = `dense_window_attention_'
-            'reference` (N x N mask and scores); skipped where its estimated peak exceeds '
-            f'{meta["dense_limit_gb"]} GB. GDF = `MoGDEGroundAwareFusion()` defaults on '
-            'features (1, 64, H, W) (its attention runs on the H/2 x W/2 grid).',
+            f'block {s["block_size"]}, float32, batch 1, inference. Dense = `dense_window_'
+            'attention_reference` (N x N mask and scores); skipped where its estimated peak '
+            f'exceeds {meta["dense_limit_gb"]} GB. GDF = `MoGDEGroundAwareFusion()` defaults on '
+            'features (1, 64, H, W) (its attention runs on the H/2 x W/2 grid). Memory columns: '
+            'tensors / RSS, MiB.',
             '',
             '| H x W | tokens N | window ms | window us/token | window MiB | window B/token '
-            '| dense ms | dense MiB | dense est. GB | max abs diff | GDF ms | GDF us/token '
-            '| GDF MiB |',
+            '(tensors) | dense ms | dense MiB | dense est. GB | max abs diff | GDF ms '
+            '| GDF us/token | GDF MiB |',
             '|---|---|---|---|---|---|---|---|---|---|---|---|---|',
         ]
         for r in s['rows']:
@@ -459,12 +516,13 @@ def _markdown(result: Dict[str, Any]) -> str:
             )
             lines.append(
                 f'| {r["h"]} x {r["w"]} | {n} | {r["window_s"] * 1e3:.1f} | '
-                f'{r["window_s"] / n * 1e6:.2f} | {_fmt_mem(wm)} | {wm["peak_delta"] / n:.0f} | '
+                f'{r["window_s"] / n * 1e6:.2f} | {_fmt_mem(wm)} | {wm["tensor_peak"] / n:.0f} | '
                 f'{dense[0]} | {dense[1]} | {r["dense_est_gb"]:.2f} | {dense[2]} | '
                 f'{r["gdf_s"] * 1e3:.1f} | {r["gdf_s"] / n * 1e6:.2f} | {_fmt_mem(r["gdf_mem"])} |'
             )
     if 'budget' in result:
         b = result['budget']
+        sm = b['smoke_mem']
         gde = (
             f'GDE (`MoGDEGroundDepthEstimator()`, pose head + disparity map): '
             f'{b["gde_time_s"] * 1e3:.1f} ms wall, {b["gde_cpu_s"] * 1e3:.1f} ms CPU. '
@@ -473,38 +531,45 @@ def _markdown(result: Dict[str, Any]) -> str:
         )
         lines += [
             '',
-            '## Budget: SMOKE + GDE + fusion vs SMOKE at 1280 x 384, batch 1',
+            '### Budget: SMOKE + GDE + fusion vs SMOKE at 1280 x 384, batch 1',
             '',
             'SMOKE = DLA-34 + DLANeck (`use_dcn=False`) + SMOKEMono3DHead forward (no decoding), '
             f'random weights: {b["smoke_time_s"] * 1e3:.0f} ms wall, '
-            f'{b["smoke_cpu_s"] * 1e3:.0f} ms CPU, peak {_fmt_mem(b["smoke_mem"])} MiB. '
+            f'{b["smoke_cpu_s"] * 1e3:.0f} ms CPU; inference peak {_fmt_mem(sm)} MiB '
+            f'(tensors / RSS), training (forward + backward) tensor peak '
+            f'{sm["train_tensor_peak"] / 2**20:.1f} MiB. '
             + gde
             + "Fusion modules run on its 1 x 64 x 96 x 320 features and the GDE's ground map; "
             '"fusion ms" = the fusion alone (wall); "+fusion" = (SMOKE + fusion) / SMOKE; '
             '"+GDE+fusion" = (SMOKE + GDE + fusion) / SMOKE, in wall and in process CPU time '
             '(CPU time is less sensitive to other load on a shared machine). Memory = peak of a '
-            'whole SMOKE + GDE + fusion forward in a fresh process, ratio to SMOKE alone. '
-            'sN = attention stride, D = embed_dims, h = heads, eXdY = encoder / decoder layers; '
-            'window 7, block 8, FFN 64 unless named.',
+            'whole SMOKE + GDE + fusion pass, MiB (ratio to SMOKE alone). sN = attention '
+            'stride, D = embed_dims, h = heads, eXdY = encoder / decoder layers; window 7, '
+            'block 8, FFN 64 unless named.',
             '',
             '| variant | params | fusion ms | +fusion | +GDE+fusion | +GDE+fusion (CPU) '
-            '| peak MiB | memory ratio |',
-            '|---|---|---|---|---|---|---|---|',
+            '| inference tensors | inference RSS | training tensors |',
+            '|---|---|---|---|---|---|---|---|---|',
         ]
         for r in b['rows']:
+            m = r['mem']
+            rss = '' if m['valid'] else '<= '
             lines.append(
                 f'| {r["name"]} | {r["params"]} | {r["time_s"] * 1e3:.1f} | '
                 f'{r["time_ratio"]:.3f} | {r["total_ratio"]:.3f} | {r["cpu_total_ratio"]:.3f} | '
-                f'{_fmt_mem(r["mem"])} | {r["mem_ratio"]:.3f} |'
+                f'{_mib_ratio(m, sm, "tensor_peak")} | {rss}{_mib_ratio(m, sm, "peak_delta")} | '
+                f'{_mib_ratio(m, sm, "train_tensor_peak")} |'
             )
-    return '\n'.join(lines) + '\n'
+    return lines
 
 
 def main(argv: Optional[List[str]] = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--json', action='store_true', help='print JSON instead of tables')
     parser.add_argument('--sections', default='scaling,budget', help='scaling,budget')
-    parser.add_argument('--threads', type=int, default=2, help='torch.set_num_threads')
+    parser.add_argument(
+        '--threads', default='1,2', help='torch.set_num_threads values, one run each: 1,2'
+    )
     parser.add_argument('--rounds', type=int, default=5, help='timing repetitions')
     parser.add_argument('--heads', type=int, default=2, help='heads in the scaling section')
     parser.add_argument(
@@ -528,21 +593,32 @@ def main(argv: Optional[List[str]] = None) -> None:
     unknown = set(sections) - {'scaling', 'budget'}
     if unknown:
         raise SystemExit(f'unknown --sections {sorted(unknown)}; choose from scaling, budget')
-    torch.set_num_threads(args.threads)
+    try:
+        thread_counts = [int(t) for t in args.threads.split(',')]
+    except ValueError as err:
+        raise SystemExit(f'--threads must look like 1,2; got {args.threads!r}') from err
+    command = 'python tools/benchmark_gdf.py' + ''.join(
+        f' {a}' for a in (sys.argv[1:] if argv is None else argv)
+    )
     result: Dict[str, Any] = dict(
         meta=dict(
+            command=command,
             torch=torch.__version__,
-            threads=args.threads,
             cpu_count=os.cpu_count(),
             rounds=args.rounds,
-            loadavg=' '.join(f'{x:.2f}' for x in os.getloadavg()),
             dense_limit_gb=args.dense_limit_gb,
-        )
+        ),
+        runs=[],
     )
-    if 'scaling' in sections:
-        result['scaling'] = run_scaling(args)
-    if 'budget' in sections:
-        result['budget'] = run_budget(args)
+    for n in thread_counts:
+        args.threads = n
+        torch.set_num_threads(n)
+        run: Dict[str, Any] = dict(threads=n, loadavg=' '.join(f'{x:.2f}' for x in os.getloadavg()))
+        if 'scaling' in sections:
+            run['scaling'] = run_scaling(args)
+        if 'budget' in sections:
+            run['budget'] = run_budget(args)
+        result['runs'].append(run)
     if args.json:
         print(json.dumps(result, indent=2))
     else:

@@ -53,8 +53,11 @@ from mmengine.hooks import Hook  # noqa: E402
 from mmengine.logging import MMLogger, print_log  # noqa: E402
 from mmengine.runner import Runner  # noqa: E402
 
-from mogde_plugin.datasets.kitti_converter import create_kitti_infos  # noqa: E402
-from mogde_plugin.evaluation import bev_overlap, kitti_eval  # noqa: E402
+from mogde_plugin.datasets.kitti_converter import (  # noqa: E402
+    create_kitti_infos,
+    kitti_difficulty,
+)
+from mogde_plugin.evaluation import bev_overlap, box3d_overlap, kitti_eval  # noqa: E402
 
 DEFAULT_CONFIG = REPO / 'configs/mogde/mogde_smoke_dla34_nodcn_overfit-cpu.py'
 DEFAULT_SOURCE = REPO.parent / 'shared/kitti_mini'
@@ -162,61 +165,96 @@ def build_config(
 # --------------------------------------------------------------------------- scoring
 
 
+def _boxes_7(anno: Dict[str, np.ndarray], idx: np.ndarray) -> np.ndarray:
+    """``(len(idx), 7)`` camera boxes (x, y, z, l, h, w, ry), KITTI bottom-centre location."""
+    loc = np.asarray(anno['location'], np.float64).reshape(-1, 3)[idx]
+    dims = np.asarray(anno['dimensions'], np.float64).reshape(-1, 3)[idx]
+    rot = np.asarray(anno['rotation_y'], np.float64).reshape(-1)[idx]
+    return np.concatenate([loc, dims, rot[:, None]], axis=1)
+
+
 def match_cars(gt: Dict[str, np.ndarray], det: Dict[str, np.ndarray]) -> List[Dict[str, Any]]:
     """Match every ground-truth Car of one frame to a predicted Car (see the module docstring).
 
+    Rule: the predicted Car with the highest BEV IoU; when none overlaps the ground truth in
+    BEV, the predicted Car whose BEV centre ``(x, z)`` is nearest, if it lies within
+    ``max(2 m, 0.1 z_gt)``; else unmatched. One prediction may be matched to several cars.
+
     Args:
         gt: KITTI annotation dict of the frame's ground truth (camera frame; dimensions as
-            (l, h, w)).
-        det: KITTI annotation dict of its detections, same layout.
+            (l, h, w); with 'bbox', 'occluded', 'truncated').
+        det: KITTI annotation dict of its detections, same layout, with 'score'.
 
     Returns:
-        one dict per ground-truth Car: ``gt_z``, ``pred_z`` (None when unmatched),
-        ``bev_iou`` of the match (0 for a nearest-centre match), ``rule``
+        one dict per ground-truth Car: ``difficulty`` (0 easy, 1 moderate, 2 hard, -1 none),
+        ``gt_box`` / ``pred_box`` (x, y, z, l, h, w, ry; ``pred_box`` None when unmatched),
+        ``gt_z``, ``pred_z``, ``score``, ``bev_iou`` and ``iou_3d`` of the match, ``rule``
         (``'bev_iou'``, ``'nearest'`` or ``'none'``).
     """
     gt_cars = np.flatnonzero(np.asarray(gt['name']) == 'Car')
     det_cars = np.flatnonzero(np.asarray(det['name']) == 'Car')
+    gt_box = _boxes_7(gt, gt_cars)
+    det_box = _boxes_7(det, det_cars)
+    if len(gt_cars) and len(det_cars):
+        bev = np.asarray(bev_overlap(gt_box[:, [0, 2, 3, 5, 6]], det_box[:, [0, 2, 3, 5, 6]]))
+        iou3d = np.asarray(box3d_overlap(gt_box, det_box))
+    else:
+        bev = iou3d = np.zeros((len(gt_cars), len(det_cars)))
+    scores = np.asarray(det['score'], np.float64).reshape(-1)[det_cars]
     out: List[Dict[str, Any]] = []
-    if len(gt_cars) == 0:
-        return out
-
-    def bev(anno: Dict[str, np.ndarray], idx: np.ndarray) -> np.ndarray:
-        loc = np.asarray(anno['location'], np.float64).reshape(-1, 3)[idx]
-        dims = np.asarray(anno['dimensions'], np.float64).reshape(-1, 3)[idx]
-        rot = np.asarray(anno['rotation_y'], np.float64).reshape(-1)[idx]
-        return np.concatenate([loc[:, [0, 2]], dims[:, [0, 2]], rot[:, None]], axis=1)
-
-    gt_bev = bev(gt, gt_cars)
-    det_bev = bev(det, det_cars) if len(det_cars) else np.zeros((0, 5))
-    iou = np.asarray(bev_overlap(gt_bev, det_bev)) if len(det_cars) else np.zeros((len(gt_cars), 0))
-    for k in range(len(gt_cars)):
-        gt_z = float(gt_bev[k, 1])
-        rec: Dict[str, Any] = dict(gt_z=gt_z, pred_z=None, bev_iou=0.0, rule='none')
+    for k, g in enumerate(gt_cars):
+        x1, y1, x2, y2 = np.asarray(gt['bbox'], np.float64).reshape(-1, 4)[g]
+        rec: Dict[str, Any] = dict(
+            difficulty=kitti_difficulty(y2 - y1, int(gt['occluded'][g]), float(gt['truncated'][g])),
+            gt_box=gt_box[k].tolist(),
+            pred_box=None,
+            gt_z=float(gt_box[k, 2]),
+            pred_z=None,
+            score=None,
+            bev_iou=0.0,
+            iou_3d=0.0,
+            rule='none',
+        )
+        best = None
         if len(det_cars):
-            best = int(np.argmax(iou[k]))
-            if iou[k, best] > 0:
-                rec.update(pred_z=float(det_bev[best, 1]), bev_iou=float(iou[k, best]))
+            best = int(np.argmax(bev[k]))
+            if bev[k, best] > 0:
                 rec['rule'] = 'bev_iou'
             else:
-                dist = np.hypot(*(det_bev[:, :2] - gt_bev[k, :2]).T)
-                near = int(np.argmin(dist))
-                if dist[near] <= max(2.0, 0.1 * gt_z):
-                    rec.update(pred_z=float(det_bev[near, 1]), rule='nearest')
+                dist = np.hypot(*(det_box[:, [0, 2]] - gt_box[k, [0, 2]]).T)
+                best = int(np.argmin(dist))
+                rec['rule'] = 'nearest' if dist[best] <= max(2.0, 0.1 * rec['gt_z']) else 'none'
+        if rec['rule'] != 'none':
+            rec.update(
+                pred_box=det_box[best].tolist(),
+                pred_z=float(det_box[best, 2]),
+                score=float(scores[best]),
+                bev_iou=float(bev[k, best]),
+                iou_3d=float(iou3d[k, best]),
+            )
         out.append(rec)
     return out
 
 
 def depth_error_summary(matches: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
-    """Mean / median ``|z_pred - z_gt|`` (m) over the matched cars, with the counts."""
-    errs = np.array([abs(m['pred_z'] - m['gt_z']) for m in matches if m['pred_z'] is not None])
-    return dict(
-        num_gt_cars=len(matches),
-        num_matched=int(errs.size),
-        num_matched_by_iou=sum(m['rule'] == 'bev_iou' for m in matches),
-        mean_abs_depth_error_m=float(errs.mean()) if errs.size else None,
-        median_abs_depth_error_m=float(np.median(errs)) if errs.size else None,
-    )
+    """Mean / median ``|z_pred - z_gt|`` (m) over the matched cars, with the counts.
+
+    Over all ground-truth cars and over those of KITTI difficulty moderate (which includes
+    easy), as ``*_moderate``.
+    """
+
+    def summary(recs: Sequence[Dict[str, Any]], suffix: str) -> Dict[str, Any]:
+        errs = np.array([abs(m['pred_z'] - m['gt_z']) for m in recs if m['pred_z'] is not None])
+        return {
+            f'num_gt_cars{suffix}': len(recs),
+            f'num_matched{suffix}': int(errs.size),
+            f'num_matched_by_iou{suffix}': sum(m['rule'] == 'bev_iou' for m in recs),
+            f'mean_abs_depth_error_m{suffix}': float(errs.mean()) if errs.size else None,
+            f'median_abs_depth_error_m{suffix}': float(np.median(errs)) if errs.size else None,
+        }
+
+    moderate = [m for m in matches if m['difficulty'] in (0, 1)]
+    return {**summary(matches, ''), **summary(moderate, '_moderate')}
 
 
 def car_ap_table(ap_dict: Dict[str, float], prefix: str = '') -> Dict[str, float]:
@@ -279,12 +317,20 @@ def score_frames(runner: Runner, dataloader, evaluator_cfg: dict, tag: str) -> D
         tmp_dir.cleanup()
     dets = formatted['pred_instances_3d']
     gts = [metric.data_infos[r['sample_idx']]['kitti_annos'] for r in results]
-    matches = [m for gt, det in zip(gts, dets) for m in match_cars(gt, det)]
+    frames = [
+        Path(dataloader.dataset.get_data_info(r['sample_idx'])['img_path']).stem for r in results
+    ]
+    matches = [
+        dict(frame=frame, **m)
+        for frame, gt, det in zip(frames, gts, dets)
+        for m in match_cars(gt, det)
+    ]
     if was_training:
         model.train()
     out = dict(
         car_ap40=car_ap_table(ap, 'pred_instances_3d/'),
         depth=depth_error_summary(matches),
+        cars=matches,
         pose=dict(
             mean_abs_pitch_error_deg=float(np.mean(pitch_err)) if pitch_err else None,
             mean_abs_roll_error_deg=float(np.mean(roll_err)) if roll_err else None,
@@ -312,9 +358,11 @@ class OverfitScoreHook(Hook):
 
     priority = 'LOW'
 
-    def __init__(self, dataloader, evaluator_cfg: dict) -> None:
+    def __init__(self, dataloader, evaluator_cfg: dict, interval: int = 0) -> None:
         self.dataloader = dataloader
         self.evaluator_cfg = evaluator_cfg
+        self.interval = int(interval)
+        self.progress: List[Dict[str, Any]] = []
         self.scores: Dict[str, Dict[str, Any]] = {}
         self.losses: List[float] = []
         self.train_start: Optional[float] = None
@@ -329,6 +377,13 @@ class OverfitScoreHook(Hook):
         """Keep the iteration's total loss."""
         if outputs is not None and 'loss' in outputs:
             self.losses.append(float(outputs['loss']))
+        done = runner.iter + 1
+        if self.interval > 0 and done % self.interval == 0 and done < runner.max_iters:
+            t0 = time.perf_counter()
+            score = score_frames(runner, self.dataloader, self.evaluator_cfg, f'iter {done}')
+            score.pop('_gt_annos')
+            self.progress.append(dict(iter=done, **score))
+            self.train_start += time.perf_counter() - t0  # scoring is not training time
 
     def after_train(self, runner: Runner) -> None:
         """Stop the training clock; score the trained model."""
@@ -357,7 +412,9 @@ def format_table(report: Dict[str, Any]) -> str:
         for name in ('ceiling', 'before', 'after'):
             block = report[name]
             ap = block['car_ap40'] if name != 'ceiling' else block
-            cells = [_fmt(ap.get(f'{k}_AP40_{d}_{iou}')) for k in ('3D', 'BEV') for d in DIFFICULTIES]
+            cells = [
+                _fmt(ap.get(f'{k}_AP40_{d}_{iou}')) for k in ('3D', 'BEV') for d in DIFFICULTIES
+            ]
             if name == 'ceiling':
                 extra = ['-', '-', '-']
             else:
@@ -383,17 +440,31 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
     )
     parser.add_argument('--iters', type=int, default=None, help='iterations (default: config)')
     parser.add_argument(
-        '--img-scale', type=int, nargs=2, metavar=('W', 'H'), default=None,
+        '--img-scale',
+        type=int,
+        nargs=2,
+        metavar=('W', 'H'),
+        default=None,
         help='network input size (default: config)',
     )
     parser.add_argument('--config', default=str(DEFAULT_CONFIG), help='config file')
-    parser.add_argument('--lr', type=float, default=None, help='Adam learning rate (default: config)')
+    parser.add_argument(
+        '--lr', type=float, default=None, help='Adam learning rate (default: config)'
+    )
     parser.add_argument('--seed', type=int, default=0, help='random seed (default: 0)')
     parser.add_argument(
         '--source', default=str(DEFAULT_SOURCE), help='KITTI root to take the frames from'
     )
     parser.add_argument('--work-dir', default=None, help='logs and data root (default: a temp dir)')
-    parser.add_argument('--threads', type=int, default=None, help='torch CPU threads')
+    parser.add_argument(
+        '--threads',
+        type=int,
+        default=1,
+        help='torch CPU threads (default: 1; on a shared 2-core machine 2 threads ran ~10x slower)',
+    )
+    parser.add_argument(
+        '--eval-interval', type=int, default=0, help='also score every N iterations (0: off)'
+    )
     parser.add_argument('--out-json', default=None, help='also write the JSON report here')
     return parser.parse_args(argv)
 
@@ -420,7 +491,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     for key in ('val', 'test'):
         cfg[f'{key}_dataloader'] = cfg[f'{key}_cfg'] = cfg[f'{key}_evaluator'] = None
     runner = Runner.from_cfg(cfg)
-    hook = OverfitScoreHook(runner.build_dataloader(eval_loader_cfg), evaluator_cfg)
+    hook = OverfitScoreHook(
+        runner.build_dataloader(eval_loader_cfg), evaluator_cfg, args.eval_interval
+    )
     runner.register_hook(hook)
     wall0 = time.perf_counter()
     runner.train()
@@ -430,7 +503,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     hook.scores['after'].pop('_gt_annos')
     iters = int(cfg.train_cfg.max_iters)
     img_scale = next(
-        s['img_scale'] for s in cfg.train_dataloader.dataset.pipeline if s['type'] in AFFINE_RESIZE_TYPES
+        s['img_scale']
+        for s in cfg.train_dataloader.dataset.pipeline
+        if s['type'] in AFFINE_RESIZE_TYPES
     )
     losses = hook.losses
     k = max(1, min(20, len(losses) // 5))
@@ -451,9 +526,12 @@ def main(argv: Optional[List[str]] = None) -> int:
         ceiling=ceiling_ap(gts),
         before=hook.scores['before'],
         after=hook.scores['after'],
+        progress=hook.progress,
     )
     logger = MMLogger.get_current_instance()
-    logger.info('Overfit report (train = eval frames %s):%s', ','.join(frames), format_table(report))
+    logger.info(
+        'Overfit report (train = eval frames %s):%s', ','.join(frames), format_table(report)
+    )
     text = json.dumps(report, indent=2, default=float)
     print(text)
     if args.out_json:

@@ -30,7 +30,8 @@ train_pipeline = [
         with_attr_label=False,
         with_bbox_3d=True,
         with_label_3d=True,
-        with_bbox_depth=True),
+        with_bbox_depth=True,
+    ),
     dict(type='LoadGroundPose'),
     dict(type='MoGDERandomFlip3D', flip_ratio_bev_horizontal=0.5),
     # KITTI's own pose varies only about +-2 degrees: synthetic perturbations train the pose head
@@ -40,9 +41,15 @@ train_pipeline = [
     dict(
         type='MoGDEPack3DDetInputs',
         keys=[
-            'img', 'gt_bboxes', 'gt_bboxes_labels', 'gt_bboxes_3d', 'gt_labels_3d', 'centers_2d',
-            'depths'
-        ]),
+            'img',
+            'gt_bboxes',
+            'gt_bboxes_labels',
+            'gt_bboxes_3d',
+            'gt_labels_3d',
+            'centers_2d',
+            'depths',
+        ],
+    ),
 ]
 test_pipeline = [
     dict(type='LoadImageFromFileMono3D', backend_args=backend_args),

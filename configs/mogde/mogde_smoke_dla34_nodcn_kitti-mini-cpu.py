@@ -23,11 +23,13 @@ train_dataloader = dict(
     batch_size=2,
     num_workers=0,
     persistent_workers=False,
-    dataset=dict(data_root=data_root, ann_file='kitti_infos_train.pkl', pipeline=train_pipeline))
+    dataset=dict(data_root=data_root, ann_file='kitti_infos_train.pkl', pipeline=train_pipeline),
+)
 val_dataloader = dict(
     num_workers=0,
     persistent_workers=False,
-    dataset=dict(data_root=data_root, ann_file='kitti_infos_val.pkl', pipeline=test_pipeline))
+    dataset=dict(data_root=data_root, ann_file='kitti_infos_val.pkl', pipeline=test_pipeline),
+)
 test_dataloader = val_dataloader
 val_evaluator = dict(ann_file=data_root + 'kitti_infos_val.pkl')
 test_evaluator = val_evaluator
@@ -39,5 +41,6 @@ param_scheduler = [
 ]
 default_hooks = dict(
     logger=dict(type='LoggerHook', interval=1),
-    checkpoint=dict(type='CheckpointHook', interval=1, max_keep_ckpts=2))
+    checkpoint=dict(type='CheckpointHook', interval=1, max_keep_ckpts=2),
+)
 log_processor = dict(window_size=1)

@@ -6,14 +6,16 @@
 #     mask the regression loss of the images it augments, SMOKE's `affine_aug`),
 #   - 640x192 input (stride-4 output 160x48): at 320x96 a KITTI "moderate" car (>= 25 px tall
 #     in the original 375-row image) is 6 input pixels, 1.6 output cells tall,
-#   - an iteration-based schedule with a larger Adam step than SMOKE's 2.5e-4 (batch 32),
-#     decayed x0.1 for the last fifth of the run to settle the regression.
+#   - an iteration-based schedule: Adam 1e-3 (SMOKE's is 2.5e-4 at batch 32) with a short
+#     warm-up and gradient clipping (random init), then x0.1 for the second half: at 1e-3 the
+#     batch-to-batch noise keeps the box regression ~0.5 m off; the drop settles it within
+#     ~100 iterations (docs/overfit.md).
 # The tool sets data_root / ann_file to the frames it overfits (train = evaluation set) and may
 # override img_scale and the number of iterations from its command line.
 _base_ = ['./mogde_smoke_dla34_nodcn_kitti-mini-cpu.py']
 
 img_scale = (640, 192)
-max_iters = 600
+max_iters = 450
 lr = 1e-3
 
 _no_aug = ('RandomCameraPose', 'MoGDERandomFlip3D', 'RandomShiftScale')
@@ -50,13 +52,13 @@ train_cfg = dict(
     _delete_=True, type='IterBasedTrainLoop', max_iters=max_iters, val_interval=max_iters
 )
 param_scheduler = [
-    dict(type='LinearLR', start_factor=0.1, by_epoch=False, begin=0, end=50),
+    dict(type='LinearLR', start_factor=0.1, by_epoch=False, begin=0, end=30),
     dict(
         type='MultiStepLR',
         by_epoch=False,
         begin=0,
         end=max_iters,
-        milestones=[int(0.8 * max_iters)],
+        milestones=[max_iters // 2],
         gamma=0.1,
     ),
 ]

@@ -19,19 +19,20 @@ train_pipeline = [
     if p['type'] not in ('RandomFlip3D', 'RandomShiftScale')  # deterministic few-frame runs
 ]
 test_pipeline = [
-    dict(p, img_scale=img_scale) if p['type'] == 'AffineResize' else p
-    for p in _base_.test_pipeline
+    dict(p, img_scale=img_scale) if p['type'] == 'AffineResize' else p for p in _base_.test_pipeline
 ]
 
 train_dataloader = dict(
     batch_size=2,
     num_workers=0,
     persistent_workers=False,
-    dataset=dict(data_root=data_root, ann_file='kitti_infos_train.pkl', pipeline=train_pipeline))
+    dataset=dict(data_root=data_root, ann_file='kitti_infos_train.pkl', pipeline=train_pipeline),
+)
 val_dataloader = dict(
     num_workers=0,
     persistent_workers=False,
-    dataset=dict(data_root=data_root, ann_file='kitti_infos_val.pkl', pipeline=test_pipeline))
+    dataset=dict(data_root=data_root, ann_file='kitti_infos_val.pkl', pipeline=test_pipeline),
+)
 test_dataloader = val_dataloader
 
 val_evaluator = dict(ann_file=data_root + 'kitti_infos_val.pkl')
@@ -44,5 +45,6 @@ param_scheduler = [
 ]
 default_hooks = dict(
     logger=dict(type='LoggerHook', interval=1),
-    checkpoint=dict(type='CheckpointHook', interval=1, max_keep_ckpts=2))
+    checkpoint=dict(type='CheckpointHook', interval=1, max_keep_ckpts=2),
+)
 log_processor = dict(window_size=1)

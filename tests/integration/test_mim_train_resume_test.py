@@ -45,7 +45,14 @@ def data_root(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp('kitti') / 'kitti'
     shutil.copytree(DEMO, root)
     _run(
-        [sys.executable, 'tools/create_kitti_infos.py', '--root', str(root), '--out-dir', str(root)],
+        [
+            sys.executable,
+            'tools/create_kitti_infos.py',
+            '--root',
+            str(root),
+            '--out-dir',
+            str(root),
+        ],
         ROOT,
     )
     assert (root / 'kitti_infos_train.pkl').is_file()
@@ -68,7 +75,15 @@ def _cfg_options(root: Path, epochs: int) -> list[str]:
 
 def test_train_resume_test(data_root: Path, tmp_path: Path) -> None:
     work = tmp_path / 'work'
-    train = _mim() + ['train', 'mmdet3d', str(CONFIG), '--work-dir', str(work), '--launcher', 'none']
+    train = _mim() + [
+        'train',
+        'mmdet3d',
+        str(CONFIG),
+        '--work-dir',
+        str(work),
+        '--launcher',
+        'none',
+    ]
     _run(train + _cfg_options(data_root, epochs=1), ROOT)
     first = work / 'epoch_1.pth'
     assert first.is_file()
@@ -79,7 +94,9 @@ def test_train_resume_test(data_root: Path, tmp_path: Path) -> None:
     assert (work / 'epoch_2.pth').is_file()
 
     test = _mim() + ['test', 'mmdet3d', str(CONFIG), '--checkpoint', str(work / 'epoch_2.pth')]
-    out = _run(test + ['--work-dir', str(work), '--launcher', 'none'] + _cfg_options(data_root, 2), ROOT)
+    out = _run(
+        test + ['--work-dir', str(work), '--launcher', 'none'] + _cfg_options(data_root, 2), ROOT
+    )
     assert 'Car AP40@0.70, 0.70, 0.70' in out
     # mmengine records the test metrics of the run in a json file named after the run
     metrics = sorted(work.glob('*/*.json'))

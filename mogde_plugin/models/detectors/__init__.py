@@ -1,4 +1,5 @@
 """Detectors."""
+
 from .mogde_mono3d import MoGDEMono3D
 
 __all__ = ['MoGDEMono3D']

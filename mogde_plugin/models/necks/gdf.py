@@ -25,8 +25,15 @@ Structure (paper Sec. "Ground Depth Fusion"; its architecture figure is not in t
   identity on ``feats`` and a pre-existing Mono3D head sees its usual features at the start of
   training. (Gradients still reach ``proj`` at step 0, and everything else from step 1 on.)
 
-Defaults are the cheapest configuration measured to fit the project budget (SMOKE + GDE + GDF
-<= 1.15 x SMOKE at 1280 x 384, features 64 x 96 x 320): see ``docs/benchmarks_gdf.md``.
+Defaults, chosen from measured variants (``tools/benchmark_gdf.py``, ``docs/benchmarks_gdf.md``)
+against the project budget SMOKE + GDE + GDF <= 1.15 x SMOKE in latency and peak memory at
+1280 x 384, batch 1 (features 64 x 96 x 320): attention on the stride-2 grid (48 x 160 tokens),
+``embed_dims=32``, 2 heads, one encoder and one decoder layer, window 7 (14 feature pixels,
+56 input pixels), FFN 64. On one CPU thread that gave about 1.05 x SMOKE in time, no rise of the
+inference peak (the GDF's own peak, about 21 MiB, stays below the backbone's) and +6 % in the
+training (forward + backward) tensor peak. Full-resolution attention was over budget (1.17 x
+with ``embed_dims=32``, 1.5 x with 64 channels in 8 heads); two layers each (about 1.08 x) or
+``embed_dims=64`` at stride 2 (about 1.10 x) fit with less headroom.
 """
 
 from __future__ import annotations

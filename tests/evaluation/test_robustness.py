@@ -1,0 +1,467 @@
+"""Pose-robustness evaluation (paper Table 5): MoGDEKittiMetric undoing a test-time camera
+rotation, the robustness configs and the pipeline edit of tools/robustness_eval.py.
+
+References are independent of the code under test: the official KITTI devkit's AP40 of the
+kitti_mini ground truth fed back as predictions (DESIGN.md section 6), a camera rotation and
+its pixel motion written out here from docs/conventions.md, a closed-form bound on what the
+dropped box tilt can change, and the parent configs the robustness configs inherit.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+from pathlib import Path
+from typing import Dict, List
+
+import numpy as np
+import pytest
+import torch
+from mmcv.transforms import Compose
+from mmdet3d.datasets import KittiDataset
+from mmdet3d.structures import CameraInstance3DBoxes, Det3DDataSample
+from mmdet3d.utils import register_all_modules
+from mmengine.config import Config
+from mmengine.evaluator import Evaluator
+from mmengine.structures import InstanceData
+
+import mogde_plugin  # noqa: F401  (registers the transforms and MoGDEKittiMetric)
+from mogde_plugin.datasets.kitti_converter import create_kitti_infos
+from mogde_plugin.evaluation.kitti_metric import MoGDEKittiMetric, undo_camera_rotation
+
+register_all_modules(init_default_scope=True)
+
+REPO = Path(__file__).resolve().parents[2]
+KITTI_MINI = REPO.parent / 'shared' / 'kitti_mini'
+DEMO = REPO / 'demo' / 'data' / 'kitti'
+ROBUSTNESS = REPO / 'configs' / 'mogde' / 'robustness'
+CLASSES = ['Pedestrian', 'Cyclist', 'Car']
+DIFFS = ('easy', 'moderate', 'hard')
+SIGMA = 3.0
+SEED = 0
+
+#: Official KITTI devkit (cpp/evaluate_object.cpp, 41 points) on the 34 kitti_mini label files
+#: fed back as predictions: Car AP40 in 2D, BEV and 3D (DESIGN.md section 6).
+DEVKIT_CAR_AP40 = {'easy': 65.0, 'moderate': 100.0, 'hard': 100.0}
+
+LOAD_GT = [
+    dict(type='LoadImageFromFileMono3D'),
+    dict(
+        type='LoadAnnotations3D',
+        with_bbox=True,
+        with_label=True,
+        with_bbox_3d=True,
+        with_label_3d=True,
+        with_bbox_depth=True,
+    ),
+    dict(type='LoadGroundPose'),
+]
+PACK_GT = dict(type='MoGDEPack3DDetInputs', keys=['img', 'gt_bboxes_3d', 'gt_labels_3d'])
+
+
+def load_tool():
+    spec = importlib.util.spec_from_file_location(
+        'robustness_eval', REPO / 'tools' / 'robustness_eval.py'
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+robustness_eval = load_tool()
+
+
+# ------------------------------------------------------------------------------ references
+def rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def pose_rotation(pitch_deg: float, roll_deg: float) -> np.ndarray:
+    """A = R_x(pitch) R_z(roll) (docs/conventions.md)."""
+    return rot_x(math.radians(pitch_deg)) @ rot_z(math.radians(roll_deg))
+
+
+def rotation_angle_deg(R: np.ndarray) -> float:
+    return math.degrees(math.acos(min(1.0, max(-1.0, (np.trace(R) - 1.0) / 2.0))))
+
+
+def gravity_centres(boxes: np.ndarray) -> np.ndarray:
+    """Bottom centre (x, y, z) and height h -> gravity centre (x, y - h / 2, z) (y down)."""
+    g = np.asarray(boxes[:, :3], dtype=np.float64).copy()
+    g[:, 1] -= boxes[:, 4] / 2
+    return g
+
+
+def float64_boxes(boxes: np.ndarray) -> CameraInstance3DBoxes:
+    """Camera boxes holding a float64 tensor (the constructor always casts to float32)."""
+    out = CameraInstance3DBoxes(torch.from_numpy(boxes))
+    out.tensor = torch.from_numpy(np.asarray(boxes, dtype=np.float64))
+    return out
+
+
+# -------------------------------------------------------------------------------- fixtures
+@pytest.fixture(scope='module')
+def kitti_mini(tmp_path_factory) -> Path:
+    """kitti_mini without its LiDAR (so the conversion takes a second): infos of trainval."""
+    root = tmp_path_factory.mktemp('kitti_mini') / 'kitti'
+    (root / 'training').mkdir(parents=True)
+    for sub in ('calib', 'image_2', 'label_2'):
+        os.symlink(KITTI_MINI / 'training' / sub, root / 'training' / sub)
+    os.symlink(KITTI_MINI / 'ImageSets', root / 'ImageSets')
+    create_kitti_infos(root, root, splits=['trainval'], progress=False)
+    return root
+
+
+def pipeline_samples(root: Path, pipeline: List[dict]) -> List[Det3DDataSample]:
+    """The packed data samples of every trainval frame (ground truth loaded)."""
+    dataset = KittiDataset(
+        data_root=str(root) + '/',
+        ann_file='kitti_infos_trainval.pkl',
+        data_prefix=dict(img='training/image_2'),
+        pipeline=pipeline,
+        modality=dict(use_lidar=False, use_camera=True),
+        load_type='fov_image_based',
+        box_type_3d='Camera',
+        metainfo=dict(classes=CLASSES),
+        test_mode=False,
+        filter_empty_gt=False,
+    )
+    return [dataset[i]['data_samples'] for i in range(len(dataset))]
+
+
+@pytest.fixture(scope='module')
+def gt_samples(kitti_mini: Path) -> Dict[str, List[Det3DDataSample]]:
+    """The ground truth as loaded ('plain') and after RandomCameraPose, sigma 3, seeded."""
+    perturb = dict(type='RandomCameraPose', pitch=SIGMA, roll=SIGMA, seed=SEED)
+    return dict(
+        plain=pipeline_samples(kitti_mini, LOAD_GT + [PACK_GT]),
+        rotated=pipeline_samples(kitti_mini, LOAD_GT + [perturb, PACK_GT]),
+    )
+
+
+def as_predictions(samples: List[Det3DDataSample]) -> List[Det3DDataSample]:
+    """Each sample's ground-truth 3D boxes as its predictions, every score distinct."""
+    out, k = [], 0
+    for sample in samples:
+        gt = sample.gt_instances_3d
+        n = len(gt.bboxes_3d)
+        pred = Det3DDataSample(metainfo=dict(sample.metainfo))
+        pred.pred_instances_3d = InstanceData(
+            bboxes_3d=gt.bboxes_3d.clone(),
+            labels_3d=gt.labels_3d.clone(),
+            scores_3d=1.0 - 1e-3 * torch.arange(k, k + n, dtype=torch.float32),
+        )
+        pred.pred_instances = InstanceData()
+        out.append(pred)
+        k += n
+    return out
+
+
+def evaluate(root: Path, samples: List[Det3DDataSample], **metric_args) -> Dict[str, float]:
+    """Car AP40 (strict) through mmengine's Evaluator: {'3D_easy': AP, ...}."""
+    ann_file = str(root / 'kitti_infos_trainval.pkl')
+    evaluator = Evaluator(dict(type='MoGDEKittiMetric', ann_file=ann_file, **metric_args))
+    evaluator.dataset_meta = dict(classes=CLASSES)
+    preds = as_predictions(samples)
+    for start in range(0, len(preds), 4):
+        evaluator.process(preds[start : start + 4], data_batch={})
+    result = evaluator.evaluate(len(preds))
+    return {
+        f'{kind}_{d}': result[f'Kitti metric/pred_instances_3d/KITTI/Car_{kind}_AP40_{d}_strict']
+        for kind in ('2D', 'BEV', '3D')
+        for d in DIFFS
+    }
+
+
+# ---------------------------------------------------------- (a) GT perturbed, then undone
+def test_perturbed_ground_truth_scores_like_the_original_after_the_undo(kitti_mini, gt_samples):
+    """RandomCameraPose (sigma 3, seed 0) moves the kitti_mini ground truth; fed back as
+    predictions with the packed cam_rotation, the metric's undo must give the devkit's figures
+    for the unperturbed ground truth, and evaluating without the undo must not.
+
+    What the undo cannot restore is the tilt the transform dropped: after the round trip the
+    centres and sizes are exact and only the yaw is off. With R's rotation angle theta, the
+    heading h (horizontal) goes to R h = a + s e_y, is stored as a / |a|, and comes back as the
+    x-z part of (h - s R^T e_y) / |a|, where |s| = |h . R^T e_y| <= sin(theta) and the x-z part
+    of R^T e_y is <= sin(theta) long: the yaw error is at most asin(sin(theta)^2). A box turned
+    by delta about its centre keeps the original shrunk by delta * (half diagonal) on every
+    side, which bounds the BEV IoU (= 3D IoU: heights are exact) from below; for every car here
+    that bound is above 0.7, so no match can change and AP must be equal, not just close.
+    """
+    plain, rotated = gt_samples['plain'], gt_samples['rotated']
+    angles = [rotation_angle_deg(np.asarray(s.metainfo['cam_rotation'])) for s in rotated]
+    assert len(angles) == 34 and max(angles) > 6.0  # sigma 3 per angle: a real perturbation
+    lows, shifts = [], []
+    for before, after in zip(plain, rotated):
+        b0 = before.gt_instances_3d.bboxes_3d.tensor.double().numpy()
+        moved = after.gt_instances_3d.bboxes_3d
+        assert len(moved) == len(b0)  # no instance left the image: predictions = all GT
+        if not len(b0):
+            continue
+        R = np.asarray(after.metainfo['cam_rotation'])
+        shifts.append(np.abs(moved.tensor.double().numpy()[:, :3] - b0[:, :3]).max())
+        sample = dict(
+            cam_rotation=R,
+            cam2img=after.metainfo['cam2img'],
+            pred_instances_3d=dict(bboxes_3d=moved),
+        )
+        assert undo_camera_rotation(sample)
+        back = sample['pred_instances_3d']['bboxes_3d'].tensor.double().numpy()
+        np.testing.assert_allclose(back[:, :6], b0[:, :6], rtol=0, atol=2e-5)
+        yaw_err = np.abs(np.angle(np.exp(1j * (back[:, 6] - b0[:, 6]))))
+        theta = math.radians(rotation_angle_deg(R))
+        assert yaw_err.max() <= math.asin(math.sin(theta) ** 2) + 1e-6
+        cars = before.gt_instances_3d.labels_3d.numpy() == CLASSES.index('Car')
+        length, width = b0[cars, 3], b0[cars, 5]
+        margin = yaw_err[cars] * np.hypot(length, width) / 2
+        inner = (length - 2 * margin) * (width - 2 * margin)
+        lows += list(inner / (2 * length * width - inner))
+    assert max(shifts) > 1.0  # metres: the ground truth really moved
+    assert len(lows) == 104 and min(lows) > 0.7
+
+    with_undo = evaluate(kitti_mini, rotated)
+    for kind in ('2D', 'BEV', '3D'):
+        for d in DIFFS:
+            assert with_undo[f'{kind}_{d}'] == pytest.approx(DEVKIT_CAR_AP40[d], abs=1e-4), kind
+
+    without = evaluate(kitti_mini, rotated, undo_camera_perturbation=False)
+    for d in DIFFS:  # the centres moved by about z sin(theta): 1 m at 20 m for 3 degrees
+        assert without[f'3D_{d}'] < 0.5 * DEVKIT_CAR_AP40[d]
+
+
+# --------------------------------------------------- (b) round trip against a hand rotation
+def test_round_trip_on_centres_is_the_identity_against_a_hand_written_rotation(gt_samples):
+    """The rotation RandomCameraPose records is A(p + dp, r + dr) A(p, r)^T written out by hand
+    from its draw and the frame's ground pose; the transform moved the GT centres by
+    X -> R (X + t) - t; the metric maps float64 boxes at those centres back to the original
+    centres to 1e-9 (and, through ``MoGDEKittiMetric.process``, to float32 precision)."""
+    plain, rotated = gt_samples['plain'], gt_samples['rotated']
+    checked = 0
+    for before, after in zip(plain, rotated):
+        b0 = before.gt_instances_3d.bboxes_3d.tensor.double().numpy()
+        if not len(b0):
+            continue
+        pose = before.metainfo['ground_pose']
+        dp, dr = after.metainfo['cam_pose_delta']
+        R = (
+            pose_rotation(pose['pitch'] + dp, pose['roll'] + dr)
+            @ pose_rotation(pose['pitch'], pose['roll']).T
+        )
+        np.testing.assert_allclose(after.metainfo['cam_rotation'], R, rtol=0, atol=1e-12)
+        P2 = np.asarray(after.metainfo['cam2img'], dtype=np.float64)
+        t = np.linalg.inv(P2[:3, :3]) @ P2[:3, 3]  # P2 = [K | K t]
+        g0 = gravity_centres(b0)
+        g1 = (g0 + t) @ R.T - t
+        moved = after.gt_instances_3d.bboxes_3d.tensor.double().numpy()
+        np.testing.assert_allclose(gravity_centres(moved), g1, rtol=0, atol=1e-4)  # float32
+
+        boxes = b0.copy()
+        boxes[:, :3] = g1
+        boxes[:, 1] += b0[:, 4] / 2  # back to bottom centres, float64
+        sample = dict(sample_idx=0, cam_rotation=R, cam2img=P2)
+        sample['pred_instances_3d'] = dict(
+            bboxes_3d=float64_boxes(boxes),
+            scores_3d=torch.ones(len(boxes)),
+            labels_3d=torch.zeros(len(boxes), dtype=torch.long),
+        )
+        sample['pred_instances'] = dict()
+        assert undo_camera_rotation(sample)  # what MoGDEKittiMetric.process runs first
+        back = sample['pred_instances_3d']['bboxes_3d']
+        assert back.tensor.dtype == torch.float64
+        assert np.abs(back.gravity_center.numpy() - g0).max() < 1e-9
+        assert np.abs(back.tensor.numpy()[:, 3:6] - b0[:, 3:6]).max() < 1e-12
+
+        # through the metric (KittiMetric.process stores the boxes as float32)
+        sample['pred_instances_3d']['bboxes_3d'] = float64_boxes(boxes)
+        metric = MoGDEKittiMetric(ann_file='unused.pkl')
+        metric.process({}, [sample])
+        stored = metric.results[0]['pred_instances_3d']['bboxes_3d']
+        assert np.abs(stored.gravity_center.double().numpy() - g0).max() < 1e-4
+        angle = metric.results[0]['undone_camera_rotation_deg']
+        assert angle == pytest.approx(rotation_angle_deg(R), abs=1e-9)
+        checked += 1
+    assert checked >= 30
+
+
+def test_undo_of_2d_predictions_for_a_pure_roll():
+    """A roll by a about the optical axis (f_x = f_y) turns the image by a about the principal
+    point; a 2D box centred there with half sizes (w, h) maps back to the enclosing box of the
+    box turned by -a: half sizes (w cos a + h sin a, w sin a + h cos a), same centre."""
+    a = math.radians(4.0)
+    K = np.array([[700.0, 0.0, 600.0], [0.0, 700.0, 180.0], [0.0, 0.0, 1.0]])
+    w, h = 50.0, 20.0
+    sample = dict(
+        cam_rotation=rot_z(a),
+        cam2img=K,
+        pred_instances=dict(bboxes=torch.tensor([[600.0 - w, 180.0 - h, 600.0 + w, 180.0 + h]])),
+    )
+    assert undo_camera_rotation(sample)
+    half = (w * math.cos(a) + h * math.sin(a), w * math.sin(a) + h * math.cos(a))
+    expected = [600.0 - half[0], 180.0 - half[1], 600.0 + half[0], 180.0 + half[1]]
+    np.testing.assert_allclose(sample['pred_instances']['bboxes'][0].numpy(), expected, atol=1e-3)
+
+
+def test_undo_leaves_unperturbed_samples_alone_and_refuses_incomplete_metas():
+    boxes = CameraInstance3DBoxes(torch.tensor([[1.0, 1.6, 20.0, 4.0, 1.5, 1.7, 0.3]]))
+    K = np.array([[700.0, 0.0, 600.0], [0.0, 700.0, 180.0], [0.0, 0.0, 1.0]])
+    plain = dict(cam_rotation=np.eye(3), cam2img=K, pred_instances_3d=dict(bboxes_3d=boxes))
+    assert not undo_camera_rotation(plain)
+    assert plain['pred_instances_3d']['bboxes_3d'] is boxes
+    assert not undo_camera_rotation(dict(pred_instances_3d=dict(bboxes_3d=boxes)))  # no metas
+
+    R = pose_rotation(2.0, -1.0)
+    with pytest.raises(KeyError, match='no cam_rotation'):
+        undo_camera_rotation(
+            dict(sample_idx=3, cam_pose_delta=(2.0, -1.0), pred_instances_3d=dict(bboxes_3d=boxes))
+        )
+    with pytest.raises(KeyError, match='no cam2img'):
+        undo_camera_rotation(dict(cam_rotation=R, pred_instances_3d=dict(bboxes_3d=boxes)))
+    with pytest.raises(ValueError, match='not a rotation'):
+        undo_camera_rotation(dict(cam_rotation=2 * R, cam2img=K))
+    with pytest.raises(ValueError, match='flipped'):
+        undo_camera_rotation(dict(cam_rotation=R, cam2img=K, flip=True))
+    with pytest.raises(TypeError, match='undo_camera_perturbation'):
+        MoGDEKittiMetric(ann_file='x.pkl', undo_camera_perturbation='yes')
+
+    off = MoGDEKittiMetric(ann_file='x.pkl', undo_camera_perturbation=False)
+    sample = dict(
+        sample_idx=0,
+        cam_rotation=R,
+        cam2img=K,
+        pred_instances_3d=dict(bboxes_3d=boxes, scores_3d=torch.ones(1), labels_3d=torch.ones(1)),
+        pred_instances=dict(),
+    )
+    off.process({}, [sample])
+    assert torch.equal(off.results[0]['pred_instances_3d']['bboxes_3d'].tensor, boxes.tensor)
+    assert off.results[0]['undone_camera_rotation_deg'] == 0.0
+
+
+# ----------------------------------------------------------------------- (c) the configs
+PARENTS = {
+    'smoke_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d': ROBUSTNESS
+    / 'smoke_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d_pose-none.py',
+    'mogde_smoke_dla34_gn-all_4xb8-6x_kitti-mono3d': REPO
+    / 'configs'
+    / 'mogde'
+    / 'mogde_smoke_dla34_gn-all_4xb8-6x_kitti-mono3d.py',
+}
+LEVELS = {'tiny': 1.0, 'medium': 2.0, 'large': 3.0}
+
+
+def _types(pipeline: List[dict]) -> List[str]:
+    return [p['type'] for p in pipeline]
+
+
+@pytest.fixture(scope='module')
+def parents() -> Dict[str, Config]:
+    return {name: Config.fromfile(str(path)) for name, path in PARENTS.items()}
+
+
+@pytest.mark.parametrize('level', list(LEVELS))
+@pytest.mark.parametrize('model', list(PARENTS))
+def test_robustness_configs(model: str, level: str, parents: Dict[str, Config]):
+    sigma = LEVELS[level]
+    cfg = Config.fromfile(str(ROBUSTNESS / f'{model}_pose-{level}.py'))
+    parent = parents[model]
+    pipeline = cfg.test_dataloader.dataset.pipeline
+    types = _types(pipeline)
+    i = types.index('RandomCameraPose')
+    assert types.count('RandomCameraPose') == 1 and types[i - 1] == 'LoadGroundPose'
+    perturb = pipeline[i]
+    assert perturb['pitch'] == perturb['roll'] == sigma
+    assert perturb.get('dist', 'normal') == 'normal' and perturb.get('prob', 1.0) == 1.0
+    assert isinstance(perturb['seed'], int)
+    # inherited, not copied: the parent's pipeline with the perturbation inserted, same model
+    rest = [p for p in pipeline if p['type'] != 'RandomCameraPose']
+    assert rest == list(parent.test_dataloader.dataset.pipeline)
+    assert cfg.model == parent.model
+    assert types[-1] == 'MoGDEPack3DDetInputs'
+    assert cfg.test_evaluator['type'] == 'MoGDEKittiMetric'
+    assert cfg.test_evaluator['undo_camera_perturbation'] is True
+    assert cfg.test_evaluator['ann_file'] == parent.test_evaluator['ann_file']
+    # the tool applies the same edit to the parent
+    edited = robustness_eval.perturbed_test_pipeline(
+        parent.test_dataloader.dataset.pipeline, sigma, perturb['seed']
+    )
+    assert edited == list(pipeline)
+    Compose(pipeline)  # every transform builds
+
+
+def test_baseline_bookkeeping_leaves_smoke_inputs_unchanged(kitti_mini, parents):
+    """The unperturbed baseline config feeds SMOKE exactly what mmdet3d's stock test pipeline
+    does (same image, cam2img, trans_mat) on a real frame, and adds the camera metas."""
+    stock = Config.fromfile(
+        str(REPO / 'configs' / 'smoke' / 'smoke_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d.py')
+    )
+    ours = parents['smoke_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d']
+    assert ours.model == stock.model and ours.test_evaluator['type'] == 'MoGDEKittiMetric'
+    assert _types(ours.test_dataloader.dataset.pipeline) == [
+        'LoadImageFromFileMono3D',
+        'LoadGroundPose',
+        'MoGDEAffineResize',
+        'MoGDEPack3DDetInputs',
+    ]
+    out = {}
+    for name, cfg in (('stock', stock), ('ours', ours)):
+        dataset = KittiDataset(
+            data_root=str(kitti_mini) + '/',
+            ann_file='kitti_infos_trainval.pkl',
+            data_prefix=dict(img='training/image_2'),
+            pipeline=cfg.test_dataloader.dataset.pipeline,
+            modality=dict(use_lidar=False, use_camera=True),
+            load_type='fov_image_based',
+            box_type_3d='Camera',
+            metainfo=dict(classes=CLASSES),
+            test_mode=True,
+        )
+        out[name] = dataset[0]
+    assert torch.equal(out['stock']['inputs']['img'], out['ours']['inputs']['img'])
+    m0, m1 = out['stock']['data_samples'].metainfo, out['ours']['data_samples'].metainfo
+    np.testing.assert_array_equal(m0['cam2img'], m1['cam2img'])
+    np.testing.assert_array_equal(m0['trans_mat'], m1['trans_mat'])
+    np.testing.assert_array_equal(m1['cam_rotation'], np.eye(3))
+
+
+# --------------------------------------------------------------- the tool's config checks
+def test_tool_refuses_pipelines_that_cannot_be_undone(parents: Dict[str, Config]):
+    stock = Config.fromfile(
+        str(REPO / 'configs' / 'smoke' / 'smoke_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d.py')
+    )
+    with pytest.raises(ValueError, match='LoadGroundPose'):
+        robustness_eval.perturbed_test_pipeline(stock.test_dataloader.dataset.pipeline, 1.0, 0)
+    mogde = parents['mogde_smoke_dla34_gn-all_4xb8-6x_kitti-mono3d']
+    stock_pack = [
+        dict(p, type='Pack3DDetInputs') if p['type'] == 'MoGDEPack3DDetInputs' else p
+        for p in mogde.test_dataloader.dataset.pipeline
+    ]
+    with pytest.raises(ValueError, match='does not pack cam_rotation'):
+        robustness_eval.perturbed_test_pipeline(stock_pack, 1.0, 0)
+    with pytest.raises(ValueError, match='MoGDEKittiMetric'):
+        robustness_eval.check_evaluator(Config(dict(test_evaluator=dict(type='KittiMetric'))))
+    # sigma 0 removes a perturbation already in the pipeline
+    large = Config.fromfile(str(ROBUSTNESS / f'{next(iter(PARENTS))}_pose-large.py'))
+    unperturbed = robustness_eval.perturbed_test_pipeline(
+        large.test_dataloader.dataset.pipeline, 0.0, 0
+    )
+    parent = parents[next(iter(PARENTS))]
+    assert unperturbed == list(parent.test_dataloader.dataset.pipeline)
+
+
+def test_tool_table_reads_the_metric_names():
+    metrics = {
+        f'Kitti metric/pred_instances_3d/KITTI/Car_{kind}_AP40_{d}_strict': float(10 * i + j)
+        for i, kind in enumerate(('3D', 'BEV', '2D'))
+        for j, d in enumerate(DIFFS)
+    }
+    metrics['Kitti metric/pred_instances_3d/KITTI/Car_3D_AP40_easy_loose'] = -1.0
+    ap = robustness_eval.car_ap40(metrics)
+    assert ap == {'3D': [0.0, 1.0, 2.0], 'BEV': [10.0, 11.0, 12.0], '2D': [20.0, 21.0, 22.0]}
+    table = robustness_eval.format_table({0.0: ap, 3.0: ap}, 'w/', 'cfg.py', 0)
+    assert 'NOT reproduced' in table and '21.10  18.35  16.10' in table  # paper, large, w/
