@@ -145,12 +145,28 @@ def load_config(variant: str, use_dcn: bool) -> Any:
     return cfg
 
 
-def build_model(cfg: Any) -> torch.nn.Module:
-    """Build ``cfg.model`` through mmdet3d's registry, in eval mode."""
+def build_model(cfg: Any, seed: int = 0) -> torch.nn.Module:
+    """Build ``cfg.model`` through mmdet3d's registry, in eval mode, from ``seed``.
+
+    The detector builds backbone, neck and head first, then GDE and fusion, so with the same
+    seed every variant gets the same SMOKE weights (checked by :func:`check_shared_weights`):
+    the models differ only by the MoGDE modules, and data-dependent speed (e.g. denormals of
+    random weights) cannot differ between them."""
     from mmdet3d.registry import MODELS
 
     _register()
+    torch.manual_seed(seed)
     return MODELS.build(cfg.model).eval()
+
+
+def check_shared_weights(models: Dict[str, torch.nn.Module]) -> None:
+    """Raise unless every model has the baseline's backbone, neck and head weights."""
+    ref = models[BASELINE].state_dict()
+    for name, model in models.items():
+        state = model.state_dict()
+        for key, value in ref.items():
+            if key not in state or not torch.equal(state[key], value):
+                raise RuntimeError(f"{name}: weight {key!r} differs from {BASELINE}'s")
 
 
 def _write_info_file(frame: str, out_dir: str) -> str:
@@ -697,7 +713,7 @@ def markdown(result: Dict[str, Any]) -> str:
                 f'{row["share"] * 100:.1f} % |'
             )
         lines.append('')
-    if result.get('gdf_scaling_md'):
+    if result.get('gdf_scaling'):
         lines += [
             '## GDF alone at growing sizes: window attention vs dense masked attention',
             '',
@@ -709,10 +725,7 @@ def markdown(result: Dict[str, Any]) -> str:
             'full-resolution grid, it would need about 20 GB; this machine has 23 GB in all).',
             '',
         ]
-        scaling_md = list(result['gdf_scaling_md'])
-        while scaling_md and not scaling_md[0].strip():
-            scaling_md.pop(0)
-        lines += scaling_md
+        lines += render_scaling(result['gdf_scaling'], result['gdf_scaling_meta'])
         lines.append('')
     lines += [
         '## Method',
@@ -756,8 +769,62 @@ def print_table(result: Dict[str, Any]) -> None:
 # ----------------------------------------------------------------------------- main
 
 
-def _gdf_scaling(args: argparse.Namespace) -> Tuple[Dict[str, Any], List[str]]:
-    """``tools/benchmark_gdf.py``'s scaling section, and its markdown table lines."""
+def _scaling_rows_md(scaling: Dict[str, Any]) -> List[str]:
+    """Own rendering of ``run_scaling``'s rows (used if benchmark_gdf's renderer fails)."""
+
+    def mem(m: Optional[Dict[str, Any]]) -> str:
+        if not m:
+            return '-'
+        parts = [f'{m[k] / 2**20:.1f}' for k in ('tensor_peak', 'peak_delta') if k in m]
+        return ' / '.join(parts) or '-'
+
+    lines = [
+        f'Attention: C = {scaling.get("channels")} in {scaling.get("heads")} heads, window '
+        f'{scaling.get("window_size")}, block {scaling.get("block_size")}; memory MiB '
+        '(tensors / RSS where measured).',
+        '',
+        '| H x W | tokens N | window ms | window us/token | window MiB | dense ms | dense MiB '
+        '| dense est. GB | max abs diff | GDF ms | GDF us/token | GDF MiB |',
+        '|---|---|---|---|---|---|---|---|---|---|---|---|',
+    ]
+    for r in scaling['rows']:
+        n = r['tokens']
+        dense = (
+            (f'{r["dense_s"] * 1e3:.1f}', mem(r.get('dense_mem')), f'{r["max_abs_diff"]:.1e}')
+            if 'dense_s' in r
+            else ('skipped', '-', '-')
+        )
+        lines.append(
+            f'| {r["h"]} x {r["w"]} | {n} | {r["window_s"] * 1e3:.1f} | '
+            f'{r["window_s"] / n * 1e6:.2f} | {mem(r.get("window_mem"))} | {dense[0]} | '
+            f'{dense[1]} | {r["dense_est_gb"]:.2f} | {dense[2]} | {r["gdf_s"] * 1e3:.1f} | '
+            f'{r["gdf_s"] / n * 1e6:.2f} | {mem(r.get("gdf_mem"))} |'
+        )
+    return lines
+
+
+def render_scaling(scaling: Dict[str, Any], meta: Dict[str, Any]) -> List[str]:
+    """The scaling table as ``tools/benchmark_gdf.py`` renders it, else :func:`_scaling_rows_md`.
+
+    benchmark_gdf's private renderer is still changing; a failure there must not lose a run."""
+    try:
+        import benchmark_gdf
+
+        text = benchmark_gdf._markdown_run(
+            dict(threads=meta['threads'], loadavg=meta['loadavg'], scaling=scaling), meta
+        )
+        start = next(i for i, line in enumerate(text) if 'Scaling' in line and '#' in line)
+        out = text[start + 1 :]
+        while out and not out[0].strip():
+            out.pop(0)
+        return out
+    except Exception as err:  # noqa: BLE001  (any renderer change: fall back, say so)
+        print(f'benchmark_gdf renderer failed ({err!r}); own table', file=sys.stderr)
+        return _scaling_rows_md(scaling)
+
+
+def _gdf_scaling(args: argparse.Namespace) -> Tuple[Dict[str, Any], Dict[str, Any]]:
+    """``tools/benchmark_gdf.py``'s ``run_scaling`` at the first thread count."""
     import benchmark_gdf
 
     ns = argparse.Namespace(
@@ -767,8 +834,8 @@ def _gdf_scaling(args: argparse.Namespace) -> Tuple[Dict[str, Any], List[str]]:
         sizes=args.gdf_sizes,
         dense_limit_gb=args.dense_limit_gb,
     )
-    scaling = benchmark_gdf.run_scaling(ns)
     meta = dict(
+        command='python tools/benchmark.py (gdf section)',
         torch=torch.__version__,
         threads=args.threads[0],
         cpu_count=os.cpu_count(),
@@ -776,9 +843,7 @@ def _gdf_scaling(args: argparse.Namespace) -> Tuple[Dict[str, Any], List[str]]:
         loadavg=' '.join(f'{x:.2f}' for x in os.getloadavg()),
         dense_limit_gb=args.dense_limit_gb,
     )
-    text = benchmark_gdf._markdown(dict(meta=meta, scaling=scaling)).splitlines()
-    start = next(i for i, line in enumerate(text) if line.startswith('## Scaling'))
-    return scaling, text[start + 1 :]
+    return benchmark_gdf.run_scaling(ns), meta
 
 
 def _int_list(text: str, what: str) -> List[int]:
@@ -816,6 +881,14 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument('--gdf-rounds', type=int, default=3)
     parser.add_argument('--dense-limit-gb', type=float, default=4.0)
     parser.add_argument('--out', default=os.path.join(ROOT, 'docs', 'benchmarks.md'))
+    parser.add_argument(
+        '--raw',
+        default=os.path.join(tempfile.gettempdir(), 'mogde_benchmark_raw.json'),
+        help='the measurements are saved here after every section (a crash loses nothing)',
+    )
+    parser.add_argument(
+        '--render', metavar='RAW_JSON', help='no measuring: write the doc / JSON from --raw output'
+    )
     parser.add_argument('--worker', help=argparse.SUPPRESS)
     raw_argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(raw_argv)
@@ -844,6 +917,12 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     def log(msg: str) -> None:
         print(f'[{time.strftime("%H:%M:%S")}] {msg}', file=sys.stderr, flush=True)
 
+    if args.render:
+        with open(args.render) as f:
+            result = json.load(f)
+        _report(result, args, real_stdout, log)
+        return
+
     t_start = time.perf_counter()
     torch.manual_seed(0)
     _register()
@@ -854,6 +933,11 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     result: Dict[str, Any] = dict(meta=meta, settings={}, headline_setting=setting_key(False, t0))
     tmp = tempfile.mkdtemp(prefix='mogde_bench_')
     ann_file = _write_info_file(args.frame, tmp)
+
+    def save_raw() -> None:
+        with open(args.raw, 'w') as f:
+            json.dump(result, f)
+        log(f'measurements so far saved to {args.raw}')
 
     plan = [(True, t0)] + [(False, t) for t in args.threads]
     for use_dcn, threads in plan:
@@ -874,6 +958,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
             for n, b in batches.items():
                 if not torch.equal(b['inputs']['img'][0], ref):
                     raise RuntimeError(f'{n}: its test pipeline gives another image than SMOKE')
+            check_shared_weights(models)
             setting['params'] = {n: count_params(m)['params'] for n, m in models.items()}
             log(f'{key}: timing, {reps} rounds')
             setting['latency'] = time_models(models, batches, reps, log)
@@ -894,29 +979,38 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
                 )
                 setting['memory'][n] = measure_memory(spec)
         result['settings'][key] = setting
+        save_raw()
     if 'options' in sections:
         torch.set_num_threads(t0)
         log(f'GDF options at {setting_key(False, t0)}')
         result['gdf_options'] = time_gdf_options(False, ann_file, args.repeats, log)
         result['gdf_options_setting'] = setting_key(False, t0)
+        save_raw()
     if 'gdf' in sections:
         torch.set_num_threads(t0)
         log('GDF scaling (tools/benchmark_gdf.py run_scaling)')
-        result['gdf_scaling'], result['gdf_scaling_md'] = _gdf_scaling(args)
+        result['gdf_scaling'], result['gdf_scaling_meta'] = _gdf_scaling(args)
+        save_raw()
     meta['loadavg_end'] = ' '.join(f'{x:.2f}' for x in os.getloadavg())
     meta['run_minutes'] = (time.perf_counter() - t_start) / 60
-    summarise(result)
+    save_raw()
+    _report(result, args, real_stdout, log)
 
+
+def _report(
+    result: Dict[str, Any], args: argparse.Namespace, stdout: Any, log: Callable[[str], None]
+) -> None:
+    """Ratios, the doc (``--out``) and the table or JSON on ``stdout``."""
+    summarise(result)
     text = markdown(result)
     if args.out:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
         with open(args.out, 'w') as f:
             f.write(text)
-        log(f'written {args.out} ({meta["run_minutes"]:.1f} min)')
-    sys.stdout = real_stdout
+        log(f'written {args.out}')
+    sys.stdout = stdout
     if args.json:
-        out = {k: v for k, v in result.items() if k != 'gdf_scaling_md'}
-        print(json.dumps(out, indent=2))
+        print(json.dumps(result, indent=2))
     else:
         print_table(result)
 

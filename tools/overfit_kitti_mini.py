@@ -353,7 +353,9 @@ class OverfitScoreHook(Hook):
     """Scores the frames before the first and after the last training iteration.
 
     ``before_train`` runs after ``Runner.train`` has initialised the weights, so BEFORE is
-    the model that training starts from. Also records the total loss of every iteration.
+    the model that training starts from. With ``interval > 0`` it also scores them every
+    ``interval`` iterations (not counted as training time). Records the total loss of every
+    iteration.
     """
 
     priority = 'LOW'
@@ -374,7 +376,7 @@ class OverfitScoreHook(Hook):
         self.train_start = time.perf_counter()
 
     def after_train_iter(self, runner, batch_idx, data_batch=None, outputs=None) -> None:
-        """Keep the iteration's total loss."""
+        """Keep the iteration's total loss; score every ``interval`` iterations."""
         if outputs is not None and 'loss' in outputs:
             self.losses.append(float(outputs['loss']))
         done = runner.iter + 1

@@ -70,6 +70,9 @@ def _cfg_options(root: Path, epochs: int) -> list[str]:
         f'val_evaluator.ann_file={val}',
         f'test_evaluator.ann_file={val}',
         'train_cfg.val_interval=100',
+        # two training frames: one iteration per epoch keeps the runs short (KittiMetric
+        # needs every frame of its ann_file, so the test step sees all six)
+        'train_dataloader.dataset.indices=2',
     ]
 
 
