@@ -548,6 +548,10 @@ def summarise(result: Dict[str, Any]) -> None:
             if lat:
                 r['latency_ratio'] = lat[name]['wall_s'] / lat[BASELINE]['wall_s']
                 r['cpu_ratio'] = lat[name]['cpu_s'] / lat[BASELINE]['cpu_s']
+                # paired: each round's time over SMOKE's in the same round
+                paired = [w / b for w, b in zip(lat[name]['wall_all'], lat[BASELINE]['wall_all'])]
+                r['round_ratio_median'] = statistics.median(paired)
+                r['round_ratio_min'], r['round_ratio_max'] = min(paired), max(paired)
             if mem:
                 base, m = mem[BASELINE], mem[name]
                 r['memory_ratio'] = m['alloc_peak_bytes'] / base['alloc_peak_bytes']
@@ -563,6 +567,15 @@ def summarise(result: Dict[str, Any]) -> None:
     result['overhead_latency_by_setting'] = {
         k: s['ratios'][TARGET].get('latency_ratio') for k, s in result['settings'].items()
     }
+    opts = result.get('gdf_options')
+    lat_opts = result['settings'].get(result.get('gdf_options_setting', ''), {}).get('latency')
+    if opts and lat_opts:
+        # additive estimate: SMOKE + (hook-timed GDE stage of the full SMOKE + GDE model in the
+        # latency rounds) + option; free of the noise between two full-model medians
+        gde_s = lat_opts['SMOKE + GDE']['stages'].get('GDE (whole)', 0.0)
+        opts['gde_stage_s'] = gde_s
+        for row in opts['rows']:
+            row['overhead_latency_additive'] = 1.0 + (gde_s + row['fusion_s']) / opts['smoke_s']
     result['goal'] = GOAL
     result['goal_met'] = {
         k: None if result[f'overhead_{k}'] is None else result[f'overhead_{k}'] <= GOAL
@@ -573,9 +586,9 @@ def summarise(result: Dict[str, Any]) -> None:
 def _model_table(setting: Dict[str, Any]) -> List[str]:
     lat, mem, rat = setting.get('latency'), setting.get('memory'), setting['ratios']
     lines = [
-        '| model | params | wall s | x SMOKE | CPU s | x SMOKE | alloc peak MiB | x SMOKE '
-        '| + weights MiB | x SMOKE | RSS peak MiB | x SMOKE |',
-        '|---|---|---|---|---|---|---|---|---|---|---|---|',
+        '| model | params | wall s | x SMOKE | per-round x SMOKE | CPU s | x SMOKE '
+        '| alloc peak MiB | x SMOKE | + weights MiB | x SMOKE | RSS peak MiB | x SMOKE |',
+        '|---|---|---|---|---|---|---|---|---|---|---|---|---|',
     ]
     for name in VARIANTS:
         r, lt, mm = rat[name], (lat or {}).get(name, {}), (mem or {}).get(name, {})
@@ -584,6 +597,12 @@ def _model_table(setting: Dict[str, Any]) -> List[str]:
             f'{setting["params"][name]:,}',
             _fmt(lt.get('wall_s'), '.3f'),
             _fmt(r.get('latency_ratio'), '.3f'),
+            (
+                f'{r["round_ratio_median"]:.3f} [{r["round_ratio_min"]:.2f}, '
+                f'{r["round_ratio_max"]:.2f}]'
+                if 'round_ratio_median' in r
+                else '-'
+            ),
             _fmt(lt.get('cpu_s'), '.3f'),
             _fmt(r.get('cpu_ratio'), '.3f'),
             _mib(mm['alloc_peak_bytes']) if mm else '-',
@@ -658,6 +677,8 @@ def markdown(result: Dict[str, Any]) -> str:
             f'## `{key}`' + (' (published DLANeck, mmcv DCN)' if 'use_dcn=True' in key else ''),
             '',
             f'Median of {setting["repeats"]} round-robin rounds. "wall" = latency per image; '
+            '"per-round" = median [min, max] over the rounds of the time over SMOKE\'s in the '
+            'same round (the spread shows the noise); '
             '"CPU" = process CPU time (all threads); "alloc peak" = peak extra tensor memory of '
             'one call (torch.profiler, exact); "+ weights" adds parameters and buffers; "RSS '
             'peak" = resident-set high-water mark of a plain call (cross-check).',
@@ -684,19 +705,26 @@ def markdown(result: Dict[str, Any]) -> str:
             f'{opts["smoke_s"] * 1e3:.0f} ms and SMOKE + GDE {opts["smoke_gde_s"] * 1e3:.0f} ms '
             'as full calls, each `MoGDEGroundAwareFusion` option alone on the real fusion inputs '
             f"(features {tuple(opts['feats_shape'])} and the GDE's ground depth map of the same "
-            'frame). Estimate = (SMOKE + GDE + option) / SMOKE. sN = `attn_stride`, '
+            'frame). "direct" = (SMOKE + GDE + option) / SMOKE with the two full-model medians '
+            'of this section; "additive" = 1 + (GDE + option) / SMOKE with the GDE stage time '
+            f'({opts.get("gde_stage_s", float("nan")) * 1e3:.1f} ms, hook-timed in the latency '
+            'rounds above), less noisy: the difference between two full models of the same '
+            'backbone is mostly load noise here. sN = `attn_stride`, '
             'D = `embed_dims`, h = `num_heads`, eXdY = encoder / decoder layers, w = '
             '`window_size`, b = `block_size`, ffn = `ffn_channels`, k = `ffn_kernel_size`.',
             '',
-            '| option | kwargs | GDF params | GDF ms | est. overhead_latency | <= goal |',
-            '|---|---|---|---|---|---|',
+            '| option | kwargs | GDF params | GDF ms | est. overhead_latency: direct '
+            '| additive | additive <= goal |',
+            '|---|---|---|---|---|---|---|',
         ]
         for r in opts['rows']:
             kw = ', '.join(f'{k}={v}' for k, v in r['kwargs'].items()) or '(defaults)'
+            add = r.get('overhead_latency_additive')
             lines.append(
                 f'| {r["name"]} | `{kw}` | {r["params"]:,} | {r["fusion_s"] * 1e3:.1f} | '
-                f'{r["overhead_latency"]:.3f} | {"yes" if r["overhead_latency"] <= GOAL else "no"}'
-                ' |'
+                f'{r["overhead_latency"]:.3f} | {_fmt(add, ".3f")} | '
+                + ('-' if add is None else ('yes' if add <= GOAL else 'no'))
+                + ' |'
             )
         lines.append('')
     if result.get('profile'):
@@ -736,7 +764,7 @@ def markdown(result: Dict[str, Any]) -> str:
         'rounds. The ratio of medians is the figure; the CPU-time ratio is a cross-check.',
         '- Threads: on a loaded 2-core machine, two torch threads make every parallel operator '
         'wait at its barrier for a thread that may be descheduled; that costs many small '
-        'operators (the GDF has hundreds of them, mostly on 48 x 160 tokens) more than a few '
+        'operators (the GDF is mostly small ones, on 48 x 160 tokens) more than a few '
         'large convolutions, so the 2-thread ratio is inflated by the load. One thread has no '
         'barrier and gives the ratio of the work itself.',
         '- Peak memory (`alloc peak`): each model in a fresh subprocess; after one warm-up '

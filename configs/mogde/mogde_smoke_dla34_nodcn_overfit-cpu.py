@@ -14,7 +14,7 @@
 # with it).
 _base_ = ['./mogde_smoke_dla34_nodcn_kitti-mini-cpu.py']
 
-max_iters = 500
+max_iters = 1000
 lr = 1e-3
 
 _no_aug = ('RandomCameraPose', 'MoGDERandomFlip3D', 'RandomShiftScale')
