@@ -13,14 +13,15 @@ from typing import Optional
 import torch
 from mmcv.cnn import ConvModule
 from mmdet3d.registry import MODELS
-from mmengine.model import BaseModule
 from torch import Tensor, nn
+
+from ..layers.residual_fusion import ZeroInitResidualFusion
 
 __all__ = ['MoGDEConvFusion']
 
 
 @MODELS.register_module()
-class MoGDEConvFusion(BaseModule):
+class MoGDEConvFusion(ZeroInitResidualFusion):
     """Fuse the ground depth map into image features with plain convolutions.
 
     Args:
@@ -79,16 +80,6 @@ class MoGDEConvFusion(BaseModule):
             act_cfg=act_cfg,
         )
         self.out_proj = nn.Conv2d(fuse_channels, in_channels, 1)
-        self._init_output()
-
-    def _init_output(self) -> None:
-        if self.zero_init_output:
-            nn.init.zeros_(self.out_proj.weight)
-            nn.init.zeros_(self.out_proj.bias)
-
-    def init_weights(self) -> None:
-        """mmengine hook: children's own init (ConvModule: Kaiming), then the zero output."""
-        super().init_weights()
         self._init_output()
 
     def forward(self, feats: Tensor, ground_depth: Tensor) -> Tensor:

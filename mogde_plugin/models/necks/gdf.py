@@ -43,10 +43,10 @@ from typing import Optional
 import torch
 import torch.nn.functional as F
 from mmdet3d.registry import MODELS
-from mmengine.model import BaseModule
 from torch import Tensor, nn
 
 from ..layers.positional_encoding import sine_position_encoding_2d
+from ..layers.residual_fusion import ZeroInitResidualFusion
 from ..layers.window_attention import WindowMultiheadAttention
 
 __all__ = ['MoGDEGroundAwareFusion']
@@ -136,7 +136,7 @@ class _DecoderLayer(nn.Module):
 
 
 @MODELS.register_module()
-class MoGDEGroundAwareFusion(BaseModule):
+class MoGDEGroundAwareFusion(ZeroInitResidualFusion):
     """Ground-aware transformer fusing image features with the ground depth map.
 
     Args:
@@ -220,16 +220,6 @@ class MoGDEGroundAwareFusion(BaseModule):
             for _ in range(num_decoder_layers)
         )
         self.out_proj = nn.Conv2d(embed_dims, in_channels, 1)
-        self._init_output()
-
-    def _init_output(self) -> None:
-        if self.zero_init_output:
-            nn.init.zeros_(self.out_proj.weight)
-            nn.init.zeros_(self.out_proj.bias)
-
-    def init_weights(self) -> None:
-        """mmengine hook: run ``init_cfg`` if any, then restore the zero output projection."""
-        super().init_weights()
         self._init_output()
 
     def forward(self, feats: Tensor, ground_depth: Tensor) -> Tensor:
