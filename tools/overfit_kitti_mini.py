@@ -9,8 +9,13 @@ mmengine's logger); a hook scores the frames right after the weights are initial
 
 Usage::
 
-    python tools/overfit_kitti_mini.py [--frames 000038,000010,...] [--iters 600] \
-        [--img-scale 640 192] [--config CFG] [--out-json F] [--work-dir D]
+    python tools/overfit_kitti_mini.py [--frames 000038,000010,...] [--iters 1000] \
+        [--img-scale 320 96] [--config CFG] [--lr 1e-3] [--threads 1] [--eval-interval 200] \
+        [--out-json F] [--work-dir D]
+
+Defaults: the six frames below, ``configs/mogde/mogde_smoke_dla34_nodcn_overfit-cpu.py``
+(1000 iterations, 320x96, no DCN, random init), one torch thread. About 13 minutes on a
+2-core CPU shared with other jobs (docs/overfit.md).
 
 Reported, BEFORE and AFTER, on the frames:
 
@@ -61,7 +66,7 @@ from mogde_plugin.evaluation import bev_overlap, box3d_overlap, kitti_eval  # no
 
 DEFAULT_CONFIG = REPO / 'configs/mogde/mogde_smoke_dla34_nodcn_overfit-cpu.py'
 DEFAULT_SOURCE = REPO.parent / 'shared/kitti_mini'
-#: Six kitti_mini frames with the most "moderate" cars (27 in all; 12 easy, 34 hard).
+#: Six kitti_mini frames with the most "moderate" cars (42 cars: 14 easy, 27 moderate, 34 hard).
 DEFAULT_FRAMES = ('000038', '000010', '000008', '000021', '000025', '000032')
 DIFFICULTIES = ('easy', 'moderate', 'hard')
 AP_KINDS = ('3D', 'BEV', '2D')
