@@ -467,7 +467,7 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
         '--threads',
         type=int,
         default=1,
-        help='torch CPU threads (default: 1; on a shared 2-core machine 2 threads ran ~10x slower)',
+        help='torch CPU threads (default: 1; 2 threads on 2 busy cores ran ~10x slower)',
     )
     parser.add_argument(
         '--eval-interval', type=int, default=0, help='also score every N iterations (0: off)'
