@@ -17,32 +17,39 @@ the published DLANeck (``use_dcn=True``, mmcv's deformable convolution, very slo
 with ``use_dcn=False``; the overheads quoted are for ``use_dcn=False`` (the stricter case: the
 MoGDE parts are a larger share of a faster detector).
 
-Latency: the four models of one DCN setting are built in one process and timed round-robin
-(each round calls every model once, starting one model later each round), after one warm-up
-call each; the figure is the median over rounds, in wall time and in process CPU time. Forward
-hooks on the sub-modules time the stages of the same calls (backbone, neck, GDE pose head,
-ground depth map, GDF encoder / decoder, head, decoding).
+Latency: the four models of one setting (DCN on / off, torch threads) are built in one process
+and timed round-robin (each round calls every model once, starting one model later each round),
+after one warm-up call each; the figure is the median over rounds, in wall time and in process
+CPU time, plus the per-round ratio to SMOKE. All four get the same SMOKE weights (same seed,
+checked), so they differ only by the MoGDE modules. Forward hooks on the sub-modules time the
+stages of the same calls (backbone, neck, GDE pose head, GDE, GDF in/out projections, encoder,
+decoder, head). ``use_dcn=False`` is timed at every ``--threads`` value, DCN at the first; the
+headline ``overhead_latency`` / ``overhead_memory`` are ``use_dcn=False`` at the first.
 
 Peak memory: each model runs in a fresh subprocess, which builds it, runs one warm-up call, then
 one call under ``torch.profiler`` with ``profile_memory=True``: the running sum of every tensor
 allocation and free the profiler records during that call, maximised over time, is the extra
 tensor memory the call needs at its peak (activations and workspaces; the weights and the input
 exist before and are reported apart). It counts bytes requested through torch's CPU allocator,
-so it is exact and repeatable, unlike the resident set size. As a cross-check the same process
-also measures a plain call by the resident-set high-water mark (``VmHWM``, reset just before,
-minus ``VmRSS`` just before), with glibc's dynamic mmap threshold disabled
-(``MALLOC_MMAP_THRESHOLD_``) so that large freed blocks go back to the OS and the RSS follows the
-live memory.
+so it is exact and repeatable, unlike the resident set size. As a cross-check (``use_dcn=False``)
+the same process also measures a plain call by the resident-set high-water mark (``VmHWM``,
+reset just before, minus ``VmRSS`` just before), with glibc's dynamic mmap threshold disabled
+(``MALLOC_MMAP_THRESHOLD_``) so that large freed blocks go back to the OS.
 
-Also: the GDF alone at growing input sizes, window attention vs the dense masked reference
-(``tools/benchmark_gdf.py``'s ``run_scaling``), and a ``torch.profiler`` table of the most
-expensive operators of SMOKE + GDE + GDF.
+Further sections: ``options`` times ``MoGDEGroundAwareFusion`` options on the real fusion inputs
+against full SMOKE calls (what each option would give); ``profile`` lists the top operators of
+SMOKE + GDE + GDF (``torch.profiler``); ``allocator`` repeats the ``use_dcn=False`` timing in a
+subprocess with glibc malloc tuned not to unmap freed memory (separates page-fault cost from
+work); ``gdf`` is ``tools/benchmark_gdf.py``'s ``run_scaling`` (GDF alone at growing sizes, window
+vs dense masked attention). The measurements are saved to ``--raw`` after every section;
+``--render RAW`` writes the doc / JSON from such a file without measuring.
 
 Usage::
 
     python tools/benchmark.py                   # table on stdout, written to docs/benchmarks.md
     python tools/benchmark.py --json            # one JSON object on stdout (and the doc)
-    python tools/benchmark.py --repeats 9 --dcn-repeats 3 --threads 2 --out docs/benchmarks.md
+    python tools/benchmark.py --repeats 7 --dcn-repeats 3 --threads 1,2 --out docs/benchmarks.md
+    python tools/benchmark.py --sections nodcn,memory --threads 2 --out ''   # quick, no doc
 """
 
 from __future__ import annotations
@@ -576,6 +583,12 @@ def summarise(result: Dict[str, Any]) -> None:
         opts['gde_stage_s'] = gde_s
         for row in opts['rows']:
             row['overhead_latency_additive'] = 1.0 + (gde_s + row['fusion_s']) / opts['smoke_s']
+    alloc = result.get('allocator')
+    if alloc:
+        tuned = alloc['latency']
+        result['overhead_latency_tuned_malloc'] = (
+            tuned[TARGET]['wall_s'] / tuned[BASELINE]['wall_s']
+        )
     result['goal'] = GOAL
     result['goal_met'] = {
         k: None if result[f'overhead_{k}'] is None else result[f'overhead_{k}'] <= GOAL
@@ -671,6 +684,11 @@ def markdown(result: Dict[str, Any]) -> str:
     ]
     for k, v in result['overhead_latency_by_setting'].items():
         lines.append(f'- latency ratio at `{k}`: {_fmt(v, ".3f")}')
+    if result.get('overhead_latency_tuned_malloc') is not None:
+        lines.append(
+            f'- latency ratio at `{result["allocator"]["setting_key"]}` with glibc malloc '
+            f'tuned (see "Allocator effect"): {result["overhead_latency_tuned_malloc"]:.3f}'
+        )
     lines.append('')
     for key, setting in result['settings'].items():
         lines += [
@@ -741,6 +759,35 @@ def markdown(result: Dict[str, Any]) -> str:
                 f'{row["share"] * 100:.1f} % |'
             )
         lines.append('')
+    alloc = result.get('allocator')
+    base = result['settings'].get(alloc['setting_key'], {}).get('latency') if alloc else None
+    if alloc and base:
+        tuned = alloc['latency']
+        env = ' '.join(f'{k}={v}' for k, v in alloc['env'].items())
+        lines += [
+            f'## Allocator effect (`{alloc["setting_key"]}`)',
+            '',
+            f'The same timing again in a subprocess run with `{env}` (glibc malloc keeps freed '
+            'memory for reuse instead of unmapping it), next to the default-glibc figures '
+            'above. With the defaults, large blocks are mmapped and unmapped per allocation, so '
+            'the allocation pattern of a module changes how many fresh pages (page faults, '
+            'kernel zeroing) the modules after it touch. Where the head-forward times differ '
+            'between the models with the defaults (same head, same input values) but not when '
+            'tuned, the difference is that allocator effect, not work of the MoGDE modules.',
+            '',
+            '| model | default: wall s | x SMOKE | head forward ms | tuned: wall s | x SMOKE '
+            '| head forward ms |',
+            '|---|---|---|---|---|---|---|',
+        ]
+        for n in VARIANTS:
+            d, t = base[n], tuned[n]
+            lines.append(
+                f'| {n} | {d["wall_s"]:.3f} | {d["wall_s"] / base[BASELINE]["wall_s"]:.3f} | '
+                f'{d["stages"].get("head forward", 0.0) * 1e3:.1f} | {t["wall_s"]:.3f} | '
+                f'{t["wall_s"] / tuned[BASELINE]["wall_s"]:.3f} | '
+                f'{t["stages"].get("head forward", 0.0) * 1e3:.1f} |'
+            )
+        lines.append('')
     if result.get('gdf_scaling'):
         lines += [
             '## GDF alone at growing sizes: window attention vs dense masked attention',
@@ -792,6 +839,51 @@ def print_table(result: Dict[str, Any]) -> None:
         f'overhead_memory = {_fmt(result["overhead_memory"], ".3f")} (goal <= {GOAL}; '
         f'{result["headline_setting"]})'
     )
+
+
+# ----------------------------------------------------------------------------- allocator
+
+#: glibc malloc settings that keep freed memory for reuse: no mmap for large blocks, no trim.
+TUNED_MALLOC_ENV = {
+    'MALLOC_MMAP_THRESHOLD_': str(4 << 30),
+    'MALLOC_TRIM_THRESHOLD_': str(16 << 30),
+    'MALLOC_TOP_PAD_': str(512 << 20),
+}
+
+
+def run_tuned_allocator(args: argparse.Namespace, tmp: str) -> Dict[str, Any]:
+    """The ``use_dcn=False`` latency of the first thread count again, in a subprocess whose
+    glibc malloc never returns memory to the OS (:data:`TUNED_MALLOC_ENV`).
+
+    With glibc's defaults, large blocks are mmapped and unmapped per allocation (dynamic
+    threshold), so a module's allocation pattern decides how many fresh pages (page faults,
+    kernel zeroing) the modules after it touch; this separates that effect from the work."""
+    raw = os.path.join(tmp, 'tuned_allocator_raw.json')
+    cmd = [
+        sys.executable,
+        os.path.abspath(__file__),
+        '--sections',
+        'nodcn',
+        '--threads',
+        str(args.threads[0]),
+        '--repeats',
+        str(args.repeats),
+        '--frame',
+        args.frame,
+        '--out',
+        '',
+        '--raw',
+        raw,
+    ]
+    proc = subprocess.run(
+        cmd, env=dict(os.environ, **TUNED_MALLOC_ENV), capture_output=True, text=True, cwd=ROOT
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(f'tuned-allocator run failed:\n{proc.stderr[-3000:]}')
+    with open(raw) as f:
+        sub = json.load(f)
+    key = setting_key(False, args.threads[0])
+    return dict(env=TUNED_MALLOC_ENV, setting_key=key, latency=sub['settings'][key]['latency'])
 
 
 # ----------------------------------------------------------------------------- main
@@ -884,7 +976,7 @@ def _int_list(text: str, what: str) -> List[int]:
     return values
 
 
-SECTIONS = ('dcn', 'nodcn', 'memory', 'options', 'profile', 'gdf')
+SECTIONS = ('dcn', 'nodcn', 'memory', 'options', 'profile', 'allocator', 'gdf')
 
 
 def main(argv: Optional[Sequence[str]] = None) -> None:
@@ -903,7 +995,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         '--sections',
         default=','.join(SECTIONS),
         help='comma separated: dcn (time use_dcn=True), nodcn (time use_dcn=False), memory, '
-        'options (GDF options), profile (torch.profiler ops), gdf (GDF scaling)',
+        'options (GDF options), profile (torch.profiler ops), allocator (use_dcn=False '
+        'again with glibc malloc tuned), gdf (GDF scaling)',
     )
     parser.add_argument('--gdf-sizes', default='24x80,48x160,96x320,192x640')
     parser.add_argument('--gdf-rounds', type=int, default=3)
@@ -1013,6 +1106,10 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         log(f'GDF options at {setting_key(False, t0)}')
         result['gdf_options'] = time_gdf_options(False, ann_file, args.repeats, log)
         result['gdf_options_setting'] = setting_key(False, t0)
+        save_raw()
+    if 'allocator' in sections:
+        log(f'{setting_key(False, t0)} again in a subprocess with glibc malloc tuned')
+        result['allocator'] = run_tuned_allocator(args, tmp)
         save_raw()
     if 'gdf' in sections:
         torch.set_num_threads(t0)
