@@ -37,6 +37,8 @@ __all__ = [
     'KittiFormatError',
     'KittiMissingFileError',
     'pad_to_4x4',
+    'parse_label_lines',
+    'read_label_collection',
     'read_calib_file',
     'read_image_size',
     'read_imageset_file',
@@ -220,9 +222,22 @@ def read_label_file(path: PathLike) -> List[Dict[str, Any]]:
             ``occluded`` is not an integer in -1..3, a 2D box has x2 < x1 or y2 < y1, or an
             object other than ``DontCare`` has a non-positive dimension.
     """
+    return parse_label_lines(_read_lines(path, 'label file'), path)
+
+
+def parse_label_lines(lines: Sequence[str], path: PathLike) -> List[Dict[str, Any]]:
+    """Parse the lines of a KITTI label file (see :func:`read_label_file` for the result).
+
+    Args:
+        lines: the file's lines, without line ends.
+        path: where they come from, for the errors (a file, or ``archive.tar.gz:member``).
+
+    Raises:
+        KittiFormatError: as :func:`read_label_file`.
+    """
     path = Path(path)
     objects: List[Dict[str, Any]] = []
-    for lineno, raw in enumerate(_read_lines(path, 'label file'), start=1):
+    for lineno, raw in enumerate(lines, start=1):
         fields = raw.split()
         if not fields:
             continue
@@ -411,3 +426,58 @@ def read_imageset_file(path: PathLike) -> List[str]:
         seen[text] = lineno
         ids.append(text)
     return ids
+
+
+def read_label_collection(path: PathLike) -> Dict[str, List[Dict[str, Any]]]:
+    """Read every KITTI label file of a folder or of a ``.tar.gz`` / ``.tgz`` archive.
+
+    Args:
+        path: a folder holding ``NNNNNN.txt`` files (directly, in ``label_2/`` or in
+            ``training/label_2/``; the first of these that has any), a folder holding one
+            archive of them, or the archive itself.
+
+    Returns:
+        dict frame id (file stem, e.g. ``'000123'``) -> objects (:func:`read_label_file`),
+        sorted by frame id.
+
+    Raises:
+        KittiMissingFileError: ``path`` does not exist, or holds no label files.
+        KittiFormatError: a malformed label file (named ``archive:member`` inside an archive).
+    """
+    import tarfile
+
+    path = Path(path)
+    if not path.exists():
+        raise KittiMissingFileError(path, 'label folder or archive')
+    archive = None
+    if path.is_dir():
+        for cand in (path / 'training' / 'label_2', path / 'label_2', path):
+            files = sorted(cand.glob('*.txt')) if cand.is_dir() else []
+            if files:
+                return {f.stem: read_label_file(f) for f in files}
+        archives = sorted(path.glob('*.tar.gz')) + sorted(path.glob('*.tgz'))
+        if not archives:
+            raise KittiMissingFileError(path, 'KITTI label files (NNNNNN.txt or a .tar.gz)')
+        archive = archives[0]
+    else:
+        archive = path
+    labels: Dict[str, List[Dict[str, Any]]] = {}
+    try:
+        tar = tarfile.open(archive)
+    except tarfile.TarError as exc:
+        raise KittiFormatError(archive, f'not a readable tar archive ({exc})') from None
+    with tar:
+        for member in tar:
+            if not (member.isfile() and member.name.endswith('.txt')):
+                continue
+            where = f'{archive}:{member.name}'
+            data = tar.extractfile(member).read()
+            try:
+                text = data.decode('ascii')
+            except UnicodeDecodeError as exc:
+                line = data[: exc.start].count(b'\n') + 1
+                raise KittiFormatError(where, 'non-ASCII byte in label file', line) from None
+            labels[Path(member.name).stem] = parse_label_lines(text.splitlines(), where)
+    if not labels:
+        raise KittiMissingFileError(archive, 'KITTI label files inside the archive')
+    return dict(sorted(labels.items()))
