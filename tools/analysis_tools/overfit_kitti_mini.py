@@ -57,6 +57,7 @@ from mogde_plugin.analysis.overfit import (
     match_cars,
     pose_error_summary,
 )
+from mogde_plugin.analysis.synthetic_benchmark import set_max_iters
 from mogde_plugin.datasets.kitti_converter import create_kitti_infos
 from mogde_plugin.utils import data_paths
 
@@ -180,15 +181,8 @@ def build_config(
             cfg[key].ann_file = root + 'kitti_infos_train.pkl'
     if cfg.train_cfg.get('type') != 'IterBasedTrainLoop':
         raise ValueError(f'{config}: train_cfg must be an IterBasedTrainLoop for this tool')
-    old_iters = int(cfg.train_cfg.max_iters)
     if iters is not None:
-        cfg.train_cfg.max_iters = int(iters)
-        cfg.train_cfg.val_interval = int(iters)
-        for sched in cfg.param_scheduler:
-            if sched.get('type') == 'MultiStepLR':
-                sched['milestones'] = [round(m * iters / old_iters) for m in sched['milestones']]
-            if sched.get('end', 0) == old_iters:
-                sched['end'] = int(iters)
+        set_max_iters(cfg, iters)
     if lr is not None:
         cfg.optim_wrapper.optimizer.lr = float(lr)
     return cfg
