@@ -11,6 +11,7 @@ Usage::
     python tools/analysis_tools/synthetic_benchmark.py [--work-dir work_dirs/synthetic_benchmark]
         [--configs BASE MOGDE] [--num-train 2000] [--num-val 100] [--train-sigma 1.0]
         [--sigmas 0 1 2 3] [--size 1242 375] [--seed 0] [--iters N] [--jobs 2] [--label-dir DIR]
+        [--pose-variants gt nominal] [--reuse-checkpoints]
         [--out docs/synthetic_run.md] [--json docs/synthetic_run.json]
 
 Steps:
@@ -73,6 +74,9 @@ TRAIN_ANN = 'kitti_infos_train.pkl'
 VAL_ANN = 'kitti_infos_val.pkl'
 EVALUATOR = 'MoGDEDistanceKittiMetric'
 POLL_S = 10.0
+#: GDE pose sources the +MoGDE model can be re-tested with, and their report names
+POSE_VARIANTS = ('gt', 'nominal')
+VARIANT_LABELS = {'gt': '+MoGDE (true pose)', 'nominal': '+MoGDE (nominal pose)'}
 
 
 def shown_path(path: Path) -> str:
@@ -124,6 +128,21 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
         default=None,
         help='KITTI label files (folder or archive) whose layouts are rendered '
         "(default: the resolver's kitti_labels)",
+    )
+    parser.add_argument(
+        '--pose-variants',
+        nargs='*',
+        choices=POSE_VARIANTS,
+        default=[],
+        help="also test the trained +MoGDE model with its GDE's pose_source switched: 'gt' "
+        "(the frame's exact pose: what a perfect pose head would give), 'nominal' (zero pitch "
+        'and roll: the ground depth of a fixed camera)',
+    )
+    parser.add_argument(
+        '--reuse-checkpoints',
+        action='store_true',
+        help='skip a training whose work dir already holds the final checkpoint of the same '
+        'training config (same data, iterations, seed), and test that checkpoint',
     )
     parser.add_argument('--out', default=None, help='write the markdown report here')
     parser.add_argument('--json', default=None, help='write the JSON report here')
@@ -259,11 +278,16 @@ def train_config(config: Path, run_dir: Path, data_root: Path, iters: Optional[i
     return cfg
 
 
-def test_config(config: Path, work_dir: Path, data_root: Path, seed: int):
-    """The config that tests on ``data_root``'s val infos (``load_from`` set by the worker)."""
+def test_config(
+    config: Path, work_dir: Path, data_root: Path, seed: int, pose_source: Optional[str] = None
+):
+    """The config that tests on ``data_root``'s val infos (``load_from`` set by the worker);
+    ``pose_source`` switches the GDE's pose (``'gt'``, ``'nominal'``) of a +MoGDE config."""
     from mmengine.config import Config
 
     cfg = Config.fromfile(str(config))
+    if pose_source is not None:
+        cfg.model.gde.pose_source = pose_source
     _common(cfg, work_dir, f'{work_dir.parent.name}_{work_dir.name}', seed)
     for key in ('train_dataloader', 'train_cfg', 'optim_wrapper', 'param_scheduler'):
         cfg[key] = None
@@ -281,11 +305,12 @@ def run_model(task: Dict[str, Any]) -> Dict[str, Any]:
     """In a spawned worker: train one config, then test its final checkpoint on every folder.
 
     Args:
-        task: ``name``, ``run_dir``, ``train_config`` (a config file), ``tests``
-            (``[(sigma, config file)]``).
+        task: ``name``, ``run_dir``, ``train_config`` (a config file), ``checkpoint`` (reuse
+            it instead of training, or None), ``tests`` (``[(pose variant, sigma, config file)]``).
 
     Returns:
-        ``name``, ``checkpoint``, ``train_s``, ``tests`` (``{sigma: {'metrics', 'test_s'}}``).
+        ``name``, ``checkpoint``, ``train_s`` (None: reused), ``tests``
+        (``{pose variant or None: {sigma: {'metrics', 'test_s'}}}``).
     """
     import torch
 
@@ -303,19 +328,42 @@ def run_model(task: Dict[str, Any]) -> Dict[str, Any]:
     import mogde_plugin  # noqa: F401  (registers the modules and the checkpoint allow-list)
     from mogde_plugin.analysis.sweep import last_checkpoint
 
-    started = time.time()
-    t0 = time.perf_counter()
-    Runner.from_cfg(Config.fromfile(task['train_config'])).train()
-    train_s = time.perf_counter() - t0
-    checkpoint = last_checkpoint(run_dir, newer_than=started)
-    tests = {}
-    for sigma, path in task['tests']:
+    if task.get('checkpoint'):
+        checkpoint, train_s = Path(task['checkpoint']), None
+    else:
+        started = time.time()
+        t0 = time.perf_counter()
+        Runner.from_cfg(Config.fromfile(task['train_config'])).train()
+        train_s = time.perf_counter() - t0
+        checkpoint = last_checkpoint(run_dir, newer_than=started)
+    tests: Dict[str, Dict[float, Dict[str, Any]]] = {}
+    for variant, sigma, path in task['tests']:
         cfg = Config.fromfile(path)
         cfg.load_from = str(checkpoint)
         t0 = time.perf_counter()
         metrics = dict(Runner.from_cfg(cfg).test())
-        tests[sigma] = dict(metrics=metrics, test_s=time.perf_counter() - t0)
+        tests.setdefault(variant, {})[sigma] = dict(
+            metrics=metrics, test_s=time.perf_counter() - t0
+        )
     return dict(name=task['name'], checkpoint=str(checkpoint), train_s=train_s, tests=tests)
+
+
+def reusable_checkpoint(run_dir: Path, train_cfg_text: str, iters: int) -> Optional[Path]:
+    """The final checkpoint of an earlier training of the same config in ``run_dir``, or None.
+
+    Reused only when the ``train_config.py`` dumped there is the one this run would write and
+    ``last_checkpoint`` names ``iter_<iters>.pth``.
+    """
+    from mogde_plugin.analysis.sweep import last_checkpoint
+
+    dumped = run_dir / 'train_config.py'
+    if not dumped.is_file() or dumped.read_text() != train_cfg_text:
+        return None
+    try:
+        ckpt = last_checkpoint(run_dir)
+    except FileNotFoundError:
+        return None
+    return ckpt if ckpt.name == f'iter_{iters}.pth' else None
 
 
 def _log_files(run_dir: Path) -> List[Path]:
@@ -366,7 +414,8 @@ def run_all(tasks: List[Dict[str, Any]], jobs: int) -> Dict[str, Dict[str, Any]]
                     )
                 else:
                     r = results[task['name']]
-                    say(f'{task["name"]}: trained in {r["train_s"]:.0f} s, tested')
+                    how = 'reused' if r['train_s'] is None else f'trained in {r["train_s"]:.0f} s'
+                    say(f'{task["name"]}: {how}, tested')
     if failed:
         raise RuntimeError(f'runs failed: {", ".join(failed)}')
     return results
@@ -389,6 +438,10 @@ def machine_info() -> Dict[str, Any]:
     )
 
 
+def _seconds(value: Optional[float]) -> str:
+    return 'reused (trained earlier)' if value is None else f'{value:.0f} s'
+
+
 def header_markdown(doc: Dict[str, Any]) -> str:
     """Settings, machine and timings of a run, as markdown lines above the tables."""
     s, m, t = doc['settings'], doc['machine'], doc['timings']
@@ -407,9 +460,14 @@ def header_markdown(doc: Dict[str, Any]) -> str:
         f'{m["loadavg_end"]} (end), {m["date"]}',
         f'- time: data {t["data_s"]:.0f} s; '
         + '; '.join(
-            f'{name} training {t["train_s"][name]:.0f} s, tests '
+            (
+                f'{name} training {_seconds(t["train_s"][name])}, '
+                if name in t['train_s']
+                else f'{name} '
+            )
+            + 'tests '
             + ', '.join(f'{x:.0f} s (sigma {sig})' for sig, x in t['test_s'][name].items())
-            for name in t['train_s']
+            for name in t['test_s']
         )
         + f'; total {t["total_s"]:.0f} s',
         '',
@@ -504,26 +562,33 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     # 2. + 3. train and test, one process per config
     tasks = []
-    for name, cfg in zip(names, train_cfgs):
+    for k, (name, cfg) in enumerate(zip(names, train_cfgs)):
         run_dir = runs[name]
         run_dir.mkdir(parents=True, exist_ok=True)
-        cfg.dump(str(run_dir / 'train_config.py'))
+        text = cfg.pretty_text
+        reuse = reusable_checkpoint(run_dir, text, iters) if args.reuse_checkpoints else None
+        (run_dir / 'train_config.py').write_text(text)
+        variants: List[Optional[str]] = [None] + (list(args.pose_variants) if k == 1 else [])
         tests = []
-        for s, root in val_roots.items():
-            test_dir = run_dir / f'test_{sigma_tag(s)}'
-            test_dir.mkdir(parents=True, exist_ok=True)
-            path = test_dir / 'test_config.py'
-            test_config(configs[names.index(name)], test_dir, root, args.seed).dump(str(path))
-            tests.append((s, str(path)))
+        for variant in variants:
+            for s, root in val_roots.items():
+                tag = sigma_tag(s) if variant is None else f'{sigma_tag(s)}_pose-{variant}'
+                test_dir = run_dir / f'test_{tag}'
+                test_dir.mkdir(parents=True, exist_ok=True)
+                path = test_dir / 'test_config.py'
+                test_config(configs[k], test_dir, root, args.seed, variant).dump(str(path))
+                tests.append((variant, s, str(path)))
         tasks.append(
             dict(
                 name=name,
                 run_dir=str(run_dir),
                 train_config=str(run_dir / 'train_config.py'),
+                checkpoint=str(reuse) if reuse else None,
                 tests=tests,
             )
         )
-        say(f'{name}: {iters} iterations, console output in {shown_path(run_dir)}/console.log')
+        what = f'reusing {shown_path(reuse)}' if reuse else f'{iters} iterations'
+        say(f'{name}: {what}, console output in {shown_path(run_dir)}/console.log')
     try:
         results = run_all(tasks, args.jobs)
     except RuntimeError as err:
@@ -532,8 +597,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     # 4. report
     labels = dict(zip(names, MODEL_LABELS))
+    rows_of = {labels[n]: (n, None) for n in names}  # report name -> (run, pose variant)
+    rows_of.update({VARIANT_LABELS[v]: (names[1], v) for v in args.pose_variants})
     metrics = {
-        labels[n]: {s: results[n]['tests'][s]['metrics'] for s in args.sigmas} for n in names
+        label: {s: results[n]['tests'][v][s]['metrics'] for s in args.sigmas}
+        for label, (n, v) in rows_of.items()
     }
     report = benchmark_report(metrics)
     machine['loadavg_end'] = ' '.join(f'{x:.2f}' for x in os.getloadavg())
@@ -559,8 +627,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             folders=folders,
             train_s={labels[n]: results[n]['train_s'] for n in names},
             test_s={
-                labels[n]: {f'{s:g}': results[n]['tests'][s]['test_s'] for s in args.sigmas}
-                for n in names
+                label: {f'{s:g}': results[n]['tests'][v][s]['test_s'] for s in args.sigmas}
+                for label, (n, v) in rows_of.items()
             },
             total_s=time.perf_counter() - t_start,
         ),
