@@ -386,8 +386,13 @@ def create_kitti_infos(
     )
     if not tasks:
         results: List[Tuple[Dict[str, Any], List[str]]] = []
-    elif workers > 1:
+    elif workers > 1 and progress:
         results = mmengine.track_parallel_progress(func, tasks, workers)
+    elif workers > 1:
+        import multiprocessing
+
+        with multiprocessing.Pool(workers) as pool:
+            results = pool.map(func, tasks, chunksize=max(1, len(tasks) // (4 * workers)))
     elif progress:
         results = mmengine.track_progress(func, tasks)
     else:
