@@ -85,8 +85,9 @@ POSE_DISTRIBUTIONS = ('normal', 'uniform')
 KITTI_IMAGE_SIZE = (1242, 375)
 _NEAR = 0.05  # m: faces are clipped to depth >= _NEAR before projection
 
-# Face corner indices of `_box_corners` (outward normal by the right-hand rule seen from outside
-# is not used: visibility is tested against the face centre's direction from the box centre).
+# The faces of a box as corner indices of `_box_corners`; corner 0 -> 1 runs along a face's
+# bottom (or first) edge and 0 -> 3 up it. A face is drawn when its outward normal (face centre
+# minus box centre) points towards the camera.
 _FACES = (
     ('front', (0, 1, 5, 4)),  # +x (heading) end
     ('back', (3, 2, 6, 7)),  # -x end
