@@ -89,16 +89,25 @@ if not CONFIGS:  # a parametrisation over nothing would pass silently
 
 @pytest.mark.parametrize('config', CONFIGS, ids=str)
 def test_every_config_builds(config: Path) -> None:
-    """Every shipped config parses, uses the CPU-correct metric and builds its model."""
+    """Every shipped config parses, uses the CPU-correct metric (or one built on it, e.g. the
+    distance-binned one) and builds its model."""
     from mmdet3d.registry import MODELS
     from mmengine import Config
     from mmengine.registry import init_default_scope
 
     cfg = Config.fromfile(str(ROOT / config))
     init_default_scope('mmdet3d')
+    from mmdet3d.registry import METRICS
+
+    from mogde_plugin.evaluation import MoGDEKittiMetric
+
     for key in ('val_evaluator', 'test_evaluator'):
         if cfg.get(key) is not None:  # None: no such loop (e.g. no validation)
-            assert cfg[key]['type'] == 'MoGDEKittiMetric', f'{config}: {key} is {cfg[key]["type"]}'
+            metric = METRICS.get(cfg[key]['type'])
+            assert metric is not None and issubclass(metric, MoGDEKittiMetric), (
+                f'{config}: {key} is {cfg[key]["type"]}, not the CPU-correct MoGDEKittiMetric '
+                '(or a subclass)'
+            )
     cfg.model.backbone.init_cfg = None
     model = MODELS.build(cfg.model)
     assert sum(p.numel() for p in model.parameters()) > 1e6
