@@ -451,3 +451,28 @@ def test_tool_reuses_a_matching_folder_and_regenerates_another(tool, tmp_path: P
     with pytest.raises(FileExistsError, match='not a synthetic folder'):
         tool.prepare_folder(foreign, 'val', **asked)
     assert (foreign / 'notes.txt').read_text() == 'keep me'
+
+
+def test_tool_reuses_only_the_final_checkpoint_of_the_same_training(tool, tmp_path: Path) -> None:
+    run = tmp_path / 'run'
+    run.mkdir()
+    text = "model = dict(type='X')\n"
+    assert tool.reusable_checkpoint(run, text, 4) is None  # nothing trained yet
+    (run / 'train_config.py').write_text(text)
+    (run / 'iter_4.pth').write_bytes(b'weights')
+    (run / 'last_checkpoint').write_text(str(run / 'iter_4.pth'))
+    assert tool.reusable_checkpoint(run, text, 4) == run / 'iter_4.pth'
+    assert tool.reusable_checkpoint(run, text + '# other\n', 4) is None  # another config
+    assert tool.reusable_checkpoint(run, text, 8) is None  # not the final iteration
+    (run / 'last_checkpoint').write_text(str(run / 'gone.pth'))
+    assert tool.reusable_checkpoint(run, text, 4) is None  # names a missing file
+
+
+def test_tool_pose_variant_switches_only_the_gde_pose(tool, tmp_path: Path) -> None:
+    plain = tool.test_config(MOGDE, tmp_path / 'a', tmp_path, 0)
+    for source in tool.POSE_VARIANTS:
+        cfg = tool.test_config(MOGDE, tmp_path / 'a', tmp_path, 0, source)
+        assert cfg.model.gde.pose_source == source != plain.model.gde.pose_source
+        cfg.model.gde.pose_source = plain.model.gde.pose_source
+        assert cfg.model == plain.model
+        assert cfg.test_evaluator == plain.test_evaluator
