@@ -8,33 +8,16 @@ from pathlib import Path
 import pytest
 from mmengine.config import Config
 
+from mogde_plugin.analysis.synthetic_benchmark import PAIR_MODEL_KEYS, PAIR_SHARED_KEYS
 from mogde_plugin.utils.data_paths import repo_root
 
 ROOT = repo_root()
 PROJECT_CONFIGS = sorted((ROOT / 'projects').glob('*/configs/**/*.py'))
 MOGDE_PREFIX = 'mogde-'
-# everything a config fixes besides the model: a +MoGDE twin must not change any of it
-SHARED_KEYS = (
-    'train_dataloader',
-    'val_dataloader',
-    'test_dataloader',
-    'val_evaluator',
-    'test_evaluator',
-    'train_cfg',
-    'val_cfg',
-    'test_cfg',
-    'optim_wrapper',
-    'param_scheduler',
-    'randomness',
-    'default_hooks',
-    'custom_hooks',
-    'env_cfg',
-    'auto_scale_lr',
-    'load_from',
-    'resume',
-)
-# the only model fields MoGDE adds or changes, and the detectors that carry them
-MOGDE_MODEL_KEYS = ('type', 'gde', 'fusion', 'fusion_level')
+# everything a config fixes besides the model (a +MoGDE twin must not change any of it), the
+# only model fields MoGDE adds or changes, and the detectors that carry them
+SHARED_KEYS = PAIR_SHARED_KEYS
+MOGDE_MODEL_KEYS = PAIR_MODEL_KEYS
 MOGDE_DETECTORS = ('MoGDEMono3D', 'MoGDERectifiedMono3D')
 
 

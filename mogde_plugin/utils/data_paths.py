@@ -29,6 +29,11 @@ def repo_root() -> Path:
     return Path(__file__).resolve().parents[2]
 
 
+def repo_relative(path: str | os.PathLike) -> str:
+    """``path`` relative to the repository root (``../`` allowed), for reports and logs."""
+    return os.path.relpath(Path(path).resolve(), repo_root())
+
+
 def embedded_kitti_root() -> Path:
     """The embedded KITTI root (``demo/data/kitti``: six training frames and ImageSets)."""
     return repo_root() / 'demo' / 'data' / 'kitti'

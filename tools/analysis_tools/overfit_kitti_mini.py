@@ -33,7 +33,6 @@ import argparse
 import json
 import logging
 import math
-import os
 import sys
 import tempfile
 import time
@@ -81,9 +80,7 @@ REPORT_SUFFIXES = ('.json', '.md')
 # --------------------------------------------------------------------------- data
 
 
-def shown_path(path: Path) -> str:
-    """``path`` relative to the repository root (``../`` allowed), for reports and logs."""
-    return os.path.relpath(Path(path).resolve(), data_paths.repo_root())
+shown_path = data_paths.repo_relative
 
 
 def frame_missing(root: Path, frame: str) -> Optional[Path]:

@@ -79,9 +79,7 @@ POSE_VARIANTS = ('gt', 'nominal')
 VARIANT_LABELS = {'gt': '+MoGDE (true pose)', 'nominal': '+MoGDE (nominal pose)'}
 
 
-def shown_path(path: Path) -> str:
-    """``path`` relative to the repository root (``../`` allowed), for reports and logs."""
-    return os.path.relpath(Path(path).resolve(), data_paths.repo_root())
+shown_path = data_paths.repo_relative
 
 
 def say(message: str) -> None:
