@@ -6,6 +6,6 @@ registers every module of the package in mmdet3d's registries.
 
 __version__ = '0.1.0'
 
-from . import datasets, engine, evaluation, models, utils  # noqa: E402,F401  (registration side effects)
+from . import datasets, evaluation, models, structures, utils  # noqa: E402  (registration)
 
-__all__ = ['__version__', 'datasets', 'engine', 'evaluation', 'models', 'utils']
+__all__ = ['__version__', 'datasets', 'evaluation', 'models', 'structures', 'utils']

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+import pkgutil
 import subprocess
 import sys
 import textwrap
@@ -10,6 +12,33 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+REGISTRIES = ('MODELS', 'TASK_UTILS', 'HOOKS', 'TRANSFORMS')
+
+
+def _core_registrations() -> dict[str, list[str]]:
+    """The registered classes that the detection cores export (each core package's
+    ``__all__``, every package under ``mogde_plugin/models/cores``), by registry."""
+    import mmdet3d.registry
+
+    import mogde_plugin.models.cores as cores
+
+    found: dict[str, list[str]] = {name: [] for name in REGISTRIES}
+    packages = [m.name for m in pkgutil.iter_modules(cores.__path__) if m.ispkg]
+    assert packages, 'no core package under mogde_plugin/models/cores'
+    for package in packages:
+        module = importlib.import_module(f'{cores.__name__}.{package}')
+        for name in module.__all__:
+            for registry in REGISTRIES:
+                if getattr(mmdet3d.registry, registry).module_dict.get(name) is getattr(
+                    module, name
+                ):
+                    found[registry].append(name)
+    return found
+
+
+CORES = _core_registrations()
+# the derivation must find the three heads (an empty list would check nothing)
+assert {'MoGDEGUPNetHead', 'MoGDEM3DRPNHead', 'MoGDEMonoPairHead'} <= set(CORES['MODELS']), CORES
 
 EXPECTED = {
     'MODELS': [
@@ -20,13 +49,12 @@ EXPECTED = {
         'MoGDEConvFusion',
         'MoGDEPoseLoss',
         'MoGDERectifiedMono3D',
-        'MoGDEGUPNetHead',
-        'MoGDEM3DRPNHead',
-        'MoGDEMonoPairHead',
         'MoGDELaplacianAleatoricLoss',
+        'MoGDEDenseNet121',
+        *CORES['MODELS'],
     ],
-    'TASK_UTILS': ['MoGDEGUPNetCoder', 'MoGDEM3DRPNAnchorCoder', 'MoGDEMonoPairCoder'],
-    'HOOKS': ['MoGDEHierarchicalTaskLearningHook'],
+    'TASK_UTILS': CORES['TASK_UTILS'],
+    'HOOKS': ['MoGDEGroundPoseHook', *CORES['HOOKS']],
     'TRANSFORMS': [
         'LoadGroundPose',
         'RandomCameraPose',
@@ -35,6 +63,9 @@ EXPECTED = {
         'MoGDEResize3D',
         'MoGDERandomResize3D',
         'MoGDEPack3DDetInputs',
+        'LoadStockGroundPose',
+        'RandomCropScale',
+        *CORES['TRANSFORMS'],
     ],
     'METRICS': ['MoGDEKittiMetric', 'MoGDEDistanceKittiMetric'],
 }

@@ -3,7 +3,7 @@
 # It converts demo/data/kitti, trains from random weights with `mim train mmdet3d`, tests the
 # checkpoint with `mim test mmdet3d` ON THE SAME 6 FRAMES (train = test set: the run shows
 # learning, not generalisation), prints the Car AP40 table of the package's CPU-correct KITTI
-# metric and draws the demo picture of one frame (demo/mono_det_demo.py). docs/main_command.md
+# metric and draws the demo picture of one frame (demo/mono_det_demo.py). docs/reports/main_command.md
 # has the measured time and table.
 #
 #   bash tools/demo_kitti_mini.sh [CONFIG] [extra mim train args...]

@@ -1,12 +1,12 @@
-# Overfit settings ("does it learn?", tools/analysis_tools/overfit_kitti_mini.py,
-# docs/overfit.md), detector-independent: a few frames are both the training and the
-# evaluation set, so nothing is augmented and the schedule is iteration-based: Adam 1e-3 after
-# a 50-iteration linear warm-up, gradient clipping (random init), x0.1 for the last fifth of the
-# run. A detector's overfit config lists this file beside its kitti-mini config, drops
-# ``_base_.ground_pose_augmentations`` from its training pipeline and takes these values by
-# name (prefixed ``overfit_*``: mmengine forbids a key in two bases). The tool points data_root
-# / ann_file at the frames it overfits and may override the input size, the learning rate and
-# the number of iterations (the LR drop moves with it).
+# Overfit settings ("does it learn?", tools/analysis_tools/overfit_kitti_mini.py), detector-
+# independent: a few frames are both the training and the evaluation set, so nothing is
+# augmented and the schedule is iteration-based: Adam 1e-3 after a 50-iteration linear warm-up,
+# gradient clipping (random init), x0.1 for the last fifth of the run, one checkpoint at the
+# end. mogde_plugin.analysis.config_variants.overfit_variant applies these values to a
+# detector's kitti-mini config (tools/misc/derive_config.py --variant overfit writes the result
+# to a file); the demo config (configs/mogde/mogde_kitti-mini-demo.py) lists this file beside
+# its kitti-mini config and takes them by name (prefixed ``overfit_*``: mmengine forbids a key
+# in two bases).
 overfit_max_iters = 1000
 overfit_lr = 1e-3
 overfit_sampler = dict(type='InfiniteSampler', shuffle=True)

@@ -10,7 +10,7 @@
 # (prefixed ``synthetic_*``: mmengine forbids a key in two bases). The tool points data_root at
 # the generated folders and may override the number of iterations (the LR drop moves with it).
 #
-# A small backbone, so that the comparison fits about an hour on 2 CPU cores (docs/synthetic.md
+# A small backbone, so the comparison fits about an hour on 2 CPU cores (docs/reports/synthetic.md
 # has the measured time): ResNet-18 at a
 # quarter of its width (32 base channels; 3.8 M parameters with SMOKE's head, against 18.9 M
 # with DLA-34) under DLANeck (no DCN), stride-4 output of 32 channels. A detector's synthetic

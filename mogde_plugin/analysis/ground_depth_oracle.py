@@ -1,4 +1,4 @@
-"""Ground-depth prior at the true ground-contact pixel of KITTI Car labels (DESIGN.md section 7).
+"""Ground-depth prior at the true ground-contact pixel of KITTI Car labels (docs/ground_depth.md).
 
 For every Car label (``location`` = bottom centre in rectified camera coordinates) the bottom
 centre is projected into the image with the frame's 3x3 K, the ground depth of that pixel is
@@ -20,10 +20,13 @@ K, so the result does not depend on K.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import torch
 
+from mogde_plugin.datasets.kitti_io import read_calib_file, read_label_collection
 from mogde_plugin.geometry.camera import project_points
 from mogde_plugin.geometry.ground_depth import ground_depth_at
 from mogde_plugin.geometry.plane import DegeneratePlaneError, fit_plane_lstsq
@@ -37,6 +40,14 @@ MIN_BELOW_CAMERA = 0.3
 MIN_OTHERS = 3
 #: Depth bins ``[lo, hi)`` of the summary, metres.
 BINS = ((0, 10), (10, 20), (20, 30), (30, 40), (40, 50), (50, 80))
+#: P2 of KITTI object training frame 000000 (the stand-in when no calib file is given).
+KITTI_P2_000000 = np.array(
+    [
+        [7.215377e02, 0.0, 6.095593e02, 4.485728e01],
+        [0.0, 7.215377e02, 1.728540e02, 2.163791e-01],
+        [0.0, 0.0, 1.0, 2.745884e-03],
+    ]
+)
 
 
 def car_bottom_centres(objects: Sequence[dict]) -> np.ndarray:
@@ -160,7 +171,7 @@ def binned_medians(
 
 
 def oracle_table(loc: np.ndarray, K: np.ndarray, plane: np.ndarray, has_plane: np.ndarray) -> dict:
-    """The DESIGN.md section 7 summary of :func:`relative_depth_errors`.
+    """The per-bin summary (docs/reports/ground_depth.md) of :func:`relative_depth_errors`.
 
     Args: as :func:`relative_depth_errors`.
 
@@ -181,3 +192,76 @@ def oracle_table(loc: np.ndarray, K: np.ndarray, plane: np.ndarray, has_plane: n
         for (lo, hi), (n, med), (n_pl, med_pl) in zip(BINS, nominal, with_plane)
     ]
     return dict(bins=rows, n_cars=int(len(z)), n_kept=int(kept.sum()))
+
+
+# --------------------------------------------------------------------------- files
+
+
+def read_p2(path: Path) -> np.ndarray:
+    """``P2`` (3, 4) of a KITTI calib file (``read_calib_file``; only P2 is required)."""
+    return read_calib_file(path, required=('P2',))['P2']
+
+
+def collect(
+    label_dir: Path, calib: Optional[Path], calib_dir: Optional[Path]
+) -> dict[str, np.ndarray]:
+    """Every Car label of a label folder with its K and its leave-one-out ground plane.
+
+    Args:
+        label_dir: a folder of ``NNNNNN.txt`` label files, or one holding a ``.tar.gz`` /
+            ``.tgz`` archive of them (read by
+            :func:`~mogde_plugin.datasets.kitti_io.read_label_collection`).
+        calib: one KITTI calib file whose P2 every frame uses (None: `KITTI_P2_000000`).
+        calib_dir: per-frame calib files ``NNNNNN.txt`` instead.
+
+    Returns:
+        dict of arrays over all Car labels: ``loc (L, 3)``, ``K (L, 3, 3)``,
+        ``plane (L, 4)`` (NaN where no plane), ``has_plane (L,)`` bool.
+
+    Raises:
+        FileNotFoundError: ``label_dir`` is not a directory; no label files in it.
+        KittiFormatError / KittiMissingFileError: a malformed or missing label / calib file
+            (an archive member named ``archive:member``).
+        ValueError: no Car label at all.
+    """
+    label_dir = Path(label_dir)
+    if not label_dir.is_dir():
+        raise FileNotFoundError(f'--label-dir {label_dir}: not a directory')
+    fixed = read_p2(calib) if calib is not None else KITTI_P2_000000
+    frames, Ks = [], []
+    for frame, objects in read_label_collection(label_dir).items():
+        loc = car_bottom_centres(objects)
+        if not len(loc):
+            continue
+        P2 = read_p2(Path(calib_dir) / f'{frame}.txt') if calib_dir is not None else fixed
+        frames.append(loc)
+        Ks.append(np.repeat(P2[None, :, :3], len(loc), axis=0))
+    if not frames:
+        raise ValueError(f'--label-dir {label_dir}: no Car labels found')
+    planes, ok = leave_one_out_planes(frames)
+    return dict(loc=np.concatenate(frames), K=np.concatenate(Ks), plane=planes, has_plane=ok)
+
+
+def format_table(table: dict) -> str:
+    """Markdown table of `oracle_table`'s result, with the label counts below it."""
+
+    def f(x: Optional[float]) -> str:
+        return '-' if x is None else f'{x:.3f}'
+
+    lines = [
+        '| depth (m) | cars | fixed pose, EL = 1.65 | per-frame plane from the other cars |'
+        ' cars with >= 3 others |',
+        '|---|---|---|---|---|',
+    ]
+    for r in table['bins']:
+        lines.append(
+            f'| {r["lo"]}-{r["hi"]} | {r["n"]} | {f(r["nominal"])} | {f(r["plane"])} '
+            f'| {r["n_plane"]} |'
+        )
+    in_bins = sum(r['n'] for r in table['bins'])
+    lines.append(
+        f'\nCar labels: {table["n_cars"]}; {table["n_kept"]} with the bottom centre more than '
+        f'{MIN_BELOW_CAMERA} m below the camera (y > {MIN_BELOW_CAMERA}), {in_bins} of them in '
+        f'{BINS[0][0]}-{BINS[-1][1]} m.'
+    )
+    return '\n'.join(lines)

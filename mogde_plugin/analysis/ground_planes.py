@@ -30,8 +30,13 @@ __all__ = [
     'PAIRS',
     'LidarPlaneFrame',
     'compare_frame_planes',
+    'compare_planes',
     'config_grid',
+    'format_comparison',
+    'format_loo_table',
     'leave_one_out',
+    'leave_one_out_report',
+    'lidar_plane_frame_ids',
     'load_lidar_plane_frames',
     'normal_angle_deg',
     'plane_difference',
@@ -125,6 +130,66 @@ def summarise_pairs(rows: Sequence[Dict[str, Any]]) -> Dict[str, Dict[str, Any]]
     return out
 
 
+def lidar_plane_frame_ids(train_dir: PathLike) -> List[str]:
+    """The frames of ``train_dir`` (a KITTI ``training/`` folder) that have both a
+    ``velodyne/NNNNNN.bin`` scan and a ``planes/NNNNNN.txt`` file, sorted.
+
+    Raises:
+        FileNotFoundError: no such frame (naming the folder).
+    """
+    train_dir = Path(train_dir)
+    frames = sorted(
+        p.stem
+        for p in (train_dir / 'velodyne').glob('*.bin')
+        if (train_dir / 'planes' / f'{p.stem}.txt').is_file()
+    )
+    if not frames:
+        raise FileNotFoundError(f'no frame under {train_dir} has both velodyne/ and planes/')
+    return frames
+
+
+def compare_planes(root: PathLike) -> Dict[str, Any]:
+    """:func:`compare_frame_planes` on every frame of ``root/training`` with both a velodyne
+    scan and a planes file, and :func:`summarise_pairs` of them.
+
+    Returns:
+        ``dict(frames=rows, summary=summary)``.
+
+    Raises:
+        FileNotFoundError: no frame has both files.
+    """
+    train_dir = Path(root) / 'training'
+    rows = [compare_frame_planes(train_dir, f) for f in lidar_plane_frame_ids(train_dir)]
+    return dict(frames=rows, summary=summarise_pairs(rows))
+
+
+def _pair_cells(v: Optional[Dict[str, float]]) -> str:
+    if v is None:
+        return '    -    |    -   '
+    return f'{v["angle_deg"]:7.2f}  | {v["dheight_cm"]:+6.1f} '
+
+
+def format_comparison(report: Dict[str, Any]) -> str:
+    """A :func:`compare_planes` report as a per-frame markdown table with the medians below."""
+    rows, summary = report['frames'], report['summary']
+    head = ' | '.join(f'{a} vs {b}: deg | dh cm' for a, b in PAIRS)
+    lines = [f'| frame  | objects | {head} |', '|---|---|' + '---|---|' * len(PAIRS)]
+    for r in rows:
+        cells = ' | '.join(_pair_cells(r[f'{a}_vs_{b}']) for a, b in PAIRS)
+        lines.append(f'| {r["frame"]} | {r["n_objects"]:7d} | {cells} |')
+    cells = []
+    for a, b in PAIRS:
+        s = summary[f'{a}_vs_{b}']
+        if s['frames']:
+            cells.append(f'{s["median_angle_deg"]:7.2f}  | {s["median_abs_dheight_cm"]:6.1f} ')
+        else:
+            cells.append('    -    |    -   ')
+    lines.append(f'| median (abs dh) | | {" | ".join(cells)} |')
+    counts = ', '.join(f'{a} vs {b}: {summary[f"{a}_vs_{b}"]["frames"]}' for a, b in PAIRS)
+    lines.append(f'frames per pair: {counts}')
+    return '\n'.join(lines)
+
+
 @dataclass
 class LidarPlaneFrame:
     """One frame with a LiDAR scan and a ``planes/`` file.
@@ -149,13 +214,7 @@ def load_lidar_plane_frames(root: PathLike) -> List[LidarPlaneFrame]:
         FileNotFoundError: no such frame (naming the folder).
     """
     train_dir = Path(root) / 'training'
-    frames = sorted(
-        p.stem
-        for p in (train_dir / 'velodyne').glob('*.bin')
-        if (train_dir / 'planes' / f'{p.stem}.txt').is_file()
-    )
-    if not frames:
-        raise FileNotFoundError(f'{train_dir}: no frame has both velodyne/NNNNNN.bin and planes/')
+    frames = lidar_plane_frame_ids(train_dir)
     return [
         LidarPlaneFrame(
             frame=f,
@@ -245,3 +304,82 @@ def leave_one_out(angles: np.ndarray, criterion: str = 'mean') -> np.ndarray:
         others = np.delete(angles, f, axis=1)
         chosen[f] = int(np.argmin(CRITERIA[criterion](others)))
     return chosen
+
+
+def leave_one_out_report(
+    frames: Sequence[LidarPlaneFrame],
+    values: Dict[str, Sequence[Any]],
+    criterion: str = 'mean',
+) -> Dict[str, Any]:
+    """The leave-one-out choice of the LiDAR fit settings over a grid, scored per frame.
+
+    Args:
+        frames: the frames (:func:`load_lidar_plane_frames`), at least 2.
+        values: the grid, as :func:`config_grid`'s keyword arguments (field -> values).
+        criterion: a key of :data:`CRITERIA` (:func:`leave_one_out`).
+
+    Returns:
+        ``rows`` (per frame: ``frame``, ``setting`` (field -> value of the setting chosen on
+        the other frames), ``angle_deg`` and ``dheight_cm`` of that setting on the frame);
+        ``summary`` (``frames``, ``settings``, ``criterion``, median / worst held-out angle
+        and absolute height difference); ``grid`` (every setting's fields of ``values``);
+        ``base_config`` (the defaults of the other fields); ``frames``; ``angles_deg`` /
+        ``dheights_cm``: the ``(G, F)`` matrices of :func:`score_configs`.
+    """
+    configs = config_grid(**values)
+    angles, dheights = score_configs(frames, configs)
+    chosen = leave_one_out(angles, criterion)
+    names = list(values)
+    rows = []
+    for f, fr in enumerate(frames):
+        g = int(chosen[f])
+        rows.append(
+            dict(
+                frame=fr.frame,
+                setting={n: getattr(configs[g], n) for n in names},
+                angle_deg=float(angles[g, f]),
+                dheight_cm=float(dheights[g, f]),
+            )
+        )
+    held_angle = np.array([r['angle_deg'] for r in rows])
+    held_dh = np.abs([r['dheight_cm'] for r in rows])
+    summary = dict(
+        frames=len(rows),
+        settings=len(configs),
+        criterion=criterion,
+        median_angle_deg=float(np.median(held_angle)),
+        worst_angle_deg=float(held_angle.max()),
+        median_abs_dheight_cm=float(np.median(held_dh)),
+        worst_abs_dheight_cm=float(held_dh.max()),
+    )
+    return dict(
+        rows=rows,
+        summary=summary,
+        grid=[{n: getattr(c, n) for n in names} for c in configs],
+        base_config=dataclasses.asdict(LidarGroundConfig()),
+        frames=[fr.frame for fr in frames],
+        angles_deg=angles.tolist(),
+        dheights_cm=dheights.tolist(),
+    )
+
+
+def format_loo_table(report: Dict[str, Any]) -> str:
+    """The per-frame table of :func:`leave_one_out_report` (markdown) and its summary line."""
+    rows, summary = report['rows'], report['summary']
+    names = list(report['grid'][0])
+    lines = [
+        f'| frame | chosen on the other {len(rows) - 1} ({", ".join(names)}) | deg | dh cm |',
+        '|---|---|---|---|',
+    ]
+    for r in rows:
+        setting = ', '.join(str(v) for v in r['setting'].values())
+        lines.append(
+            f'| {r["frame"]} | {setting} | {r["angle_deg"]:.2f} | {r["dheight_cm"]:+.1f} |'
+        )
+    lines.append(
+        f'held-out median {summary["median_angle_deg"]:.2f} deg, worst '
+        f'{summary["worst_angle_deg"]:.2f} deg; |dh| median {summary["median_abs_dheight_cm"]:.1f}'
+        f' cm, worst {summary["worst_abs_dheight_cm"]:.1f} cm ({summary["settings"]} settings, '
+        f'criterion {summary["criterion"]})'
+    )
+    return '\n'.join(lines)

@@ -40,6 +40,9 @@ __all__ = [
     'COLUMNS',
     'NOMINAL_PLANE',
     'bin_table',
+    'depth_report',
+    'format_bin_table',
+    'format_depth_report',
     'frame_errors',
     'ground_points',
     'plane_depth',
@@ -155,3 +158,59 @@ def bin_table(
             row[c] = float(np.median(err)) if err.size else None
         rows.append(row)
     return rows
+
+
+def depth_report(root: PathLike, max_depth: float = 80.0) -> Dict[str, Any]:
+    """:func:`frame_errors` of every frame of ``root/training`` with a velodyne scan, binned.
+
+    Returns:
+        ``frames`` (ids), ``bins`` (:func:`bin_table` of all frames),
+        ``bins_objects_frames`` (of the frames whose objects column is a fitted plane; empty
+        without such frames) and ``sources`` (frame -> column -> pose source).
+
+    Raises:
+        FileNotFoundError: no velodyne scan under ``root/training``.
+    """
+    train_dir = Path(root) / 'training'
+    frames = sorted(p.stem for p in (train_dir / 'velodyne').glob('*.bin'))
+    if not frames:
+        raise FileNotFoundError(f'no velodyne scans under {train_dir}')
+    results = [frame_errors(train_dir, f, max_depth) for f in frames]
+    with_objects = [r for r in results if r['sources']['objects'] == 'objects']
+    return dict(
+        frames=frames,
+        bins=bin_table(results),
+        bins_objects_frames=bin_table(with_objects) if with_objects else [],
+        sources={r['frame']: r['sources'] for r in results},
+    )
+
+
+def format_bin_table(table: Sequence[Dict[str, Any]], title: str) -> str:
+    """A :func:`bin_table` as a titled markdown table (``-`` for an empty bin)."""
+    lines = [
+        f'Median relative ground-depth error at LiDAR ground pixels, {title}:',
+        '| depth (m) | ground points | frames | nominal | lidar (in-sample) | objects | planes |',
+        '|---|---|---|---|---|---|---|',
+    ]
+    for row in table:
+        vals = ' | '.join('-' if row[c] is None else f'{row[c]:.3f}' for c in COLUMNS)
+        lines.append(f'| {row["bin"]} | {row["points"]} | {row["frames"]} | {vals} |')
+    return '\n'.join(lines)
+
+
+def format_depth_report(report: Dict[str, Any]) -> str:
+    """The tables of a :func:`depth_report` and the frames whose columns fell back."""
+    sources = report['sources']
+    lines = [format_bin_table(report['bins'], f'all {len(report["frames"])} frames with LiDAR')]
+    nominal = [f for f, s in sources.items() if s['objects'] == 'nominal']
+    lines.append(
+        f'objects column is the nominal pose on {len(nominal)} frames (< 3 objects): {nominal}'
+    )
+    missing = [f for f, s in sources.items() if s['planes'] == 'nominal']
+    if missing:
+        lines.append(f'planes column is the nominal pose on (no planes file): {missing}')
+    if report['bins_objects_frames']:
+        with_objects = sum(s['objects'] == 'objects' for s in sources.values())
+        title = f'the {with_objects} frames with an objects plane'
+        lines += ['', format_bin_table(report['bins_objects_frames'], title)]
+    return '\n'.join(lines)

@@ -1,6 +1,7 @@
 """The figures of an overfit run: car matching, depth and pose errors, ceiling AP, the table.
 
-``tools/analysis_tools/overfit_kitti_mini.py`` trains detectors on a few KITTI frames and
+The overfit run (:mod:`mogde_plugin.analysis.overfit_run`, the command line
+``tools/analysis_tools/overfit_kitti_mini.py``) trains detectors on a few KITTI frames and
 scores them on the same frames; every number it reports is computed here.
 
 Annotation dicts are KITTI annotation dicts (``mogde_plugin.evaluation.kitti_eval``): per
@@ -28,7 +29,7 @@ import numpy as np
 
 from mogde_plugin.datasets.kitti_converter import kitti_difficulty
 from mogde_plugin.evaluation import bev_overlap, box3d_overlap, kitti_eval
-from mogde_plugin.evaluation.distance_metric import UNMEASURED_POSE_SOURCES, ground_pose_errors
+from mogde_plugin.evaluation.distance_eval import UNMEASURED_POSE_SOURCES, ground_pose_errors
 
 __all__ = [
     'AP_KINDS',

@@ -1,10 +1,10 @@
-"""Pose-robustness benchmark (paper Table 3): the test-config edit, the fairness checks, the
-comparison labels and the report (rows, CSV, markdown).
+"""Pose-robustness benchmark (paper Table 3): the test-pipeline edit and its checks, the
+fairness checks, the comparison labels and the report (rows, CSV, markdown).
 
 Every model is tested once per sigma with ``RandomCameraPose(pitch=sigma, roll=sigma,
-dist='normal', seed=SEED)`` right after ``LoadGroundPose`` in its test pipeline (the edit the
-``projects/<detector>/configs/robustness/*_pose-sigma<k>.py`` configs make), scored by
-``MoGDEKittiMetric`` with the camera rotation undone on the predictions. The seeded draw is
+dist='normal', seed=SEED)`` right after ``LoadGroundPose`` in its test pipeline, scored by
+``MoGDEKittiMetric`` with the camera rotation undone on the predictions (the whole test config
+is :func:`mogde_plugin.analysis.config_variants.perturbed_pose_variant`). The seeded draw is
 keyed on the image file name, so every model sees the same perturbed images. A report row
 holds one model's Car AP40 (IoU 0.7) 3D / BEV Easy / Mod. / Hard at one sigma and the drop
 from sigma 0; the paper's own Table 3 is kept beside for reference (its model and data,
@@ -93,7 +93,7 @@ def perturbed_test_pipeline(
 
     Every ``RandomCameraPose`` is removed, then one
     ``RandomCameraPose(pitch=sigma, roll=sigma, dist='normal', seed=seed)`` is inserted right
-    after ``LoadGroundPose``, for sigma 0 too (as the ``*_pose-sigma0.py`` configs do).
+    after ``LoadGroundPose``, for sigma 0 too.
 
     Args:
         pipeline: the config's test pipeline (transform dicts).
@@ -307,58 +307,6 @@ def check_same_test_data(keys: Mapping[str, tuple[str, str, str]]) -> None:
                     f'{a} vs {b}); every model must see the same perturbed images (set it with '
                     '--cfg-options)'
                 )
-
-
-def perturbed_config(
-    cfg: Any,
-    sigma: float,
-    seed: int,
-    checkpoint: str,
-    work_dir: str,
-    experiment_name: str,
-    where: str = 'config',
-) -> Any:
-    """A copy of ``cfg`` that tests ``checkpoint`` under the perturbation ``sigma``.
-
-    Checks the evaluator (:func:`check_evaluator`) and sets the test dataloader's pipeline (and
-    ``test_pipeline``) from :func:`perturbed_test_pipeline`, ``load_from``, ``work_dir``,
-    ``launcher='none'`` and ``experiment_name`` (distinct per run, so several runners in one
-    process keep separate loggers).
-
-    Args:
-        cfg: the loaded ``mmengine.Config`` (not modified).
-        sigma: degrees.
-        seed: RandomCameraPose seed.
-        checkpoint: checkpoint path.
-        work_dir: this run's output folder.
-        experiment_name: this run's name.
-        where: config name for error messages.
-
-    Returns:
-        The new ``mmengine.Config``.
-
-    Raises:
-        ValueError: a test set-up the perturbation cannot be undone on, or a wrapped test
-            dataset.
-    """
-    check_evaluator(cfg.get('test_evaluator'), where)
-    new = copy.deepcopy(cfg)
-    dataset = new.test_dataloader.dataset
-    if 'pipeline' not in dataset:
-        raise ValueError(
-            f'{where}: test_dataloader.dataset ({dataset.get("type")}) has no pipeline; wrapped '
-            'datasets are not supported'
-        )
-    pipeline = perturbed_test_pipeline(dataset.pipeline, sigma, seed, where)
-    dataset.pipeline = pipeline
-    if 'test_pipeline' in new:
-        new.test_pipeline = copy.deepcopy(pipeline)
-    new.load_from = str(checkpoint)
-    new.resume = False
-    new.work_dir = str(work_dir)
-    new.launcher = 'none'
-    new.experiment_name = experiment_name
-    return new
 
 
 def sigma_list(sigmas: Sequence[float]) -> list[float]:

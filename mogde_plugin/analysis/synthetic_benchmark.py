@@ -1,6 +1,7 @@
 """The synthetic-KITTI benchmark: its figures, their tables and the run's settings checks.
 
-``tools/analysis_tools/synthetic_benchmark.py`` trains a baseline and its +MoGDE twin on
+The benchmark run (:mod:`mogde_plugin.analysis.synthetic_run`, the command line
+``tools/analysis_tools/synthetic_benchmark.py``) trains a baseline and its +MoGDE twin on
 synthetic KITTI frames and tests both on the same held-out scenes rendered at several camera
 pose spreads sigma (docs/synthetic.md). Every figure it reports comes from the flat metric dict
 that ``Runner.test()`` returns with ``MoGDEDistanceKittiMetric`` (keys such as
@@ -17,7 +18,6 @@ that ``Runner.test()`` returns with ``MoGDEDistanceKittiMetric`` (keys such as
   but the counts (AP: positive means AP lost; errors: negative means the error grew);
 - `benchmark_report`, `report_markdown`, `report_json`: every (model, sigma), one table per
   figure group with a row per sigma and the models side by side, plus the drop tables;
-- `set_max_iters`: an iteration-based config shortened or lengthened, its schedule moved;
 - `synthetic_meta_mismatches`: whether a generated folder is the one requested;
 - `config_pair_differences`: whether two configs are a baseline and its +MoGDE twin.
 
@@ -52,7 +52,6 @@ __all__ = [
     'metric_value',
     'report_json',
     'report_markdown',
-    'set_max_iters',
     'synthetic_meta_mismatches',
 ]
 
@@ -409,43 +408,6 @@ def report_json(value: Any) -> Any:
 
 
 # --------------------------------------------------------------------------- run settings
-
-
-def set_max_iters(cfg: Any, iters: int) -> None:
-    """Set the length of a config's ``IterBasedTrainLoop`` in place; its schedule moves along.
-
-    ``train_cfg.max_iters`` and ``val_interval`` become ``iters``; every ``param_scheduler``
-    milestone ``m`` becomes ``round(m * iters / old)`` (the same fraction of the run) and an
-    ``end`` equal to the old length becomes ``iters``; a checkpoint hook saving every ``old``
-    iterations (i.e. at the end) saves every ``iters``.
-
-    Args:
-        cfg: an mmengine ``Config`` (or a dict of the same layout).
-        iters: the new number of iterations (>= 1).
-
-    Raises:
-        ValueError: ``iters < 1``, or the train loop is not an ``IterBasedTrainLoop``.
-    """
-    iters = int(iters)
-    if iters < 1:
-        raise ValueError(f'iters must be >= 1, got {iters}')
-    train_cfg = cfg['train_cfg']
-    if train_cfg.get('type') != 'IterBasedTrainLoop':
-        raise ValueError(
-            f'train_cfg must be an IterBasedTrainLoop to set its iterations, got '
-            f'{train_cfg.get("type")!r}'
-        )
-    old = int(train_cfg['max_iters'])
-    train_cfg['max_iters'] = iters
-    train_cfg['val_interval'] = iters
-    for sched in cfg.get('param_scheduler') or []:
-        if 'milestones' in sched:
-            sched['milestones'] = [round(m * iters / old) for m in sched['milestones']]
-        if sched.get('end', 0) == old:
-            sched['end'] = iters
-    checkpoint = (cfg.get('default_hooks') or {}).get('checkpoint')
-    if checkpoint is not None and checkpoint.get('interval') == old:
-        checkpoint['interval'] = iters
 
 
 def synthetic_meta_mismatches(meta: Mapping[str, Any], **wanted: Any) -> list[str]:

@@ -264,7 +264,7 @@ def fit_objects_ground(
         min_spread: the objects must spread at least this much (metres, RMS distance from
             their best-fit line on the ground, in ``(x, z)``) across their main direction;
             objects nearly in one line (e.g. a queue in one lane) leave the roll (or pitch)
-            undetermined (the 0.5 m default is measured in docs/pose_labels.md).
+            undetermined (the 0.5 m default is measured in docs/reports/pose_labels.md).
 
     Returns:
         ``(4,)`` KITTI-sign plane.

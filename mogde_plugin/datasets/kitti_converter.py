@@ -9,6 +9,13 @@ pipeline) and ``KittiMetric`` read them unchanged, plus one key of ours, ``groun
 dict of :func:`mogde_plugin.datasets.ground_pose_labels.estimate_ground_pose` (LiDAR plane,
 else objects plane, else nominal pose).
 
+Each ``cam_instances`` record (mmdet3d's mono3d view of an object: ``bbox`` there is the
+projected 3D box clipped to the image) also carries three fields of its label line, which
+mmdet3d keeps only in ``instances``: ``truncated``, ``occluded`` and ``annotated_bbox`` (the
+label's own 2D box ``(x1, y1, x2, y2)``). ``KittiDataset`` turns them into per-instance
+arrays of ``ann_info`` like every other field, so a pipeline can filter objects by KITTI's
+visibility fields (e.g. GUPNet's object filter).
+
 This module writes infos; the ground-pose labelling lives in
 :mod:`mogde_plugin.datasets.ground_pose_labels`, which imports nothing from here.
 
@@ -20,7 +27,6 @@ or malformed one stops the conversion with an error naming the file and the line
 
 from __future__ import annotations
 
-import copy
 import functools
 import logging
 from dataclasses import asdict
@@ -139,6 +145,29 @@ def _annos_from_objects(objects: Sequence[Dict[str, Any]]) -> Dict[str, np.ndarr
     return annos
 
 
+def _cam_instances(v1_info: Dict[str, Any], annos: Dict[str, np.ndarray]) -> List[Dict[str, Any]]:
+    """mmdet3d's mono3d records of a frame (``get_kitti_style_2d_boxes``), each with the
+    ``truncated``, ``occluded`` and ``annotated_bbox`` of its label line.
+
+    mmdet3d's function skips objects (DontCare, other classes, boxes outside the image or
+    behind the camera) and its records do not say which label line they came from, so it is
+    called once per object: every record it returns belongs to that object.
+    """
+    from mmdet3d.datasets.convert_utils import get_kitti_style_2d_boxes
+
+    records: List[Dict[str, Any]] = []
+    for i in range(len(annos['name'])):
+        one = {key: value[i : i + 1].copy() for key, value in annos.items()}
+        for record in get_kitti_style_2d_boxes(v1_info, occluded=[0, 1, 2, 3], annos=one):
+            record.update(
+                truncated=float(annos['truncated'][i]),
+                occluded=int(annos['occluded'][i]),
+                annotated_bbox=[float(v) for v in annos['bbox'][i]],
+            )
+            records.append(record)
+    return records
+
+
 def _num_points_in_boxes(
     points: Optional[np.ndarray],
     annos: Dict[str, np.ndarray],
@@ -203,7 +232,6 @@ def _frame_info(
     limits: PoseLimits,
 ) -> Tuple[Dict[str, Any], List[str]]:
     """:func:`get_frame_info` plus the object types outside :data:`KITTI_CLASSES`."""
-    from mmdet3d.datasets.convert_utils import get_kitti_style_2d_boxes
     from mmdet3d.structures import points_cam2img
 
     root = Path(root)
@@ -279,9 +307,7 @@ def _frame_info(
                 )
             )
         v1_info = dict(image=dict(image_idx=int(frame_id), image_shape=image_shape), calib=calib4)
-        cam_instances = get_kitti_style_2d_boxes(
-            v1_info, occluded=[0, 1, 2, 3], annos=copy.deepcopy(annos)
-        )
+        cam_instances = _cam_instances(v1_info, annos)
     info['instances'] = instances
     info['cam_instances'] = dict(CAM2=cam_instances)
     if with_plane:

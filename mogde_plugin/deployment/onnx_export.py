@@ -5,37 +5,40 @@ that input image ``cam2img`` ``(B, 3, 4)`` (the pipeline's ``input_cam2img``) in
 outputs out. Decoding stays in Python (:func:`predict_from_raw`), as mmdeploy does for SMOKE.
 
 Inside the graph: backbone -> neck -> GDE (pose head on the features and ``cam2img``, ground
-depth map) -> GDF -> head. The GDE path is the tensor part of
-``MoGDEGroundDepthEstimator.forward`` (``pose_source`` 'predicted' or 'nominal',
-``height_source`` 'fixed' or 'predicted'; the 'gt' sources need labels and cannot be deployed).
+depth map) -> GDF -> head. The GDE path is
+:meth:`~mogde_plugin.models.necks.gde.MoGDEGroundDepthEstimator.ground_from_features`
+(``pose_source`` 'predicted' or 'nominal', ``height_source`` 'fixed' or 'predicted'; the 'gt'
+sources need labels and cannot be deployed). The head's part (its output names, the forward
+to its raw outputs and their decoding) comes from its core's folder
+(:func:`mogde_plugin.models.cores.export.onnx_core`): the SMOKE, GUPNet, M3D-RPN and MonoPair
+cores have one.
 
-Cores:
-
-* SMOKE (``SMOKEMono3DHead``): outputs ``cls_score`` ``(B, classes, h, w)`` (after the head's
-  sigmoid) and ``bbox_pred`` ``(B, 8, h, w)``, as ``SMOKEMono3DHead.forward`` returns them.
-* GUPNet (``MoGDEGUPNetHead``): the dense outputs (``heatmap`` logits, ``offset_2d``,
-  ``size_2d``) and the RoI stage on the head's ``topk`` heatmap peaks (fixed count, so the graph
-  has static shapes): ``topk_scores``, ``topk_labels``, ``topk_cells`` (x, y), ``topk_boxes``
-  (cells) and the RoI outputs ``depth``, ``depth_log_var``, ``offset_3d``, ``size_offset``,
-  ``h3d_log_var``, ``heading``. mmcv's ``RoIAlign`` symbolic is written for ONNX opsets below
-  13 (``Squeeze`` with an ``axes`` attribute, the half-pixel offset subtracted by hand), and the
-  pose head's ``grid_sample`` needs opset >= 16, where ONNX ``RoiAlign`` applies the half-pixel
-  offset itself (``coordinate_transformation_mode='half_pixel'``, the default): mmcv's
-  symbolic would shift every box twice. The wrapper therefore runs the same mmcv kernel
-  behind a symbolic written for opset 16 (``aligned=True``, adaptive sampling).
+Deformable convolutions: mmcv's DCNv2 (``ModulatedDeformConv2dPack``, what ``DLANeck`` builds
+with ``use_dcn=True``) exports as mmcv's custom operator, which onnxruntime does not have.
+:func:`export_onnx` (``pure_dcn=True``, the default) therefore exports a copy of the detector
+in which every DCNv2 is a :class:`~mogde_plugin.models.layers.deform_conv.MoGDEDCNv2` with the
+same parameters: bilinear sampling by index gathers, standard ONNX operators only.
 
 Operators that the TorchScript exporter lacks are given symbolics by
 :func:`register_onnx_symbolics`: ``aten::hypot``, ``aten::rad2deg``, ``aten::logaddexp``
-(GUPNet's depth uncertainty) and ``aten::linalg_solve`` (the geometry solves 3x3 systems;
-exported as the closed-form inverse through cross products);
-and ``aten::floor_divide`` is replaced, because the exporter's own truncates towards zero (the
-old torch semantics): the window attention's block count ``-(-H // b)`` came out as 0. The pose
-head's pre-pooling factor is chosen from f_y at trace time (``pre_pool='auto'``) and is a
-constant of the graph: intrinsics with a very different f_y need a new export.
+(GUPNet's depth uncertainty), ``aten::linalg_solve`` (the geometry solves 3x3 systems: the
+closed-form inverse through cross products where the exporter knows the size; any other size,
+e.g. MonoPair's ``3K x 3K`` pair adjustment per image, Gauss-Jordan elimination with partial
+pivoting in an ONNX ``Loop`` over the columns) and ``aten::triu_indices`` (MonoPair's pair
+slots). Replaced, because the exporter's own are wrong for these models: ``aten::floor_divide``
+(it truncates towards zero, the old torch semantics: the window attention's block count
+``-(-H // b)`` would be 0), ``aten::index_add`` (it drops repeated indices, which
+MonoPair's normal equations add up; now ``ScatterElements`` with ``reduction='add'``),
+``aten::eye`` (onnxruntime has no boolean ``EyeLike``: a float identity, cast) and
+``aten::atan2`` (onnxruntime's ``Atan`` is float32 only: a float64 atan2 takes its arctangent
+in float32). The pose head's pre-pooling factor is chosen from f_y at trace time
+(``pre_pool='auto'``) and is a constant of the graph: intrinsics with a very different f_y need
+a new export.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from pathlib import Path
 from typing import Any, Sequence
@@ -44,8 +47,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from mogde_plugin.geometry import ground_normal
-from mogde_plugin.geometry.ground_depth import ground_disparity_encoding
+from mogde_plugin.models.cores.export import onnx_core
+from mogde_plugin.models.layers.deform_conv import use_pure_dcn
 
 __all__ = [
     'MoGDEOnnxWrapper',
@@ -60,34 +63,6 @@ __all__ = [
 #: ONNX opset of the export (``GridSample`` needs >= 16).
 DEFAULT_OPSET = 17
 GDE_OUTPUTS = ('ground_depth', 'pitch', 'roll')
-SMOKE_OUTPUTS = ('cls_score', 'bbox_pred')
-GUPNET_OUTPUTS = (
-    'heatmap',
-    'offset_2d',
-    'size_2d',
-    'topk_scores',
-    'topk_labels',
-    'topk_cells',
-    'topk_boxes',
-    'depth',
-    'depth_log_var',
-    'offset_3d',
-    'size_offset',
-    'h3d_log_var',
-    'heading',
-)
-
-
-def _core(detector: nn.Module) -> str:
-    name = type(detector.bbox_head).__name__
-    if name == 'SMOKEMono3DHead':
-        return 'smoke'
-    if name == 'MoGDEGUPNetHead':
-        return 'gupnet'
-    raise NotImplementedError(
-        f'ONNX export supports the SMOKE and GUPNet heads, not {name} '
-        '(export its backbone, neck and dense outputs by hand)'
-    )
 
 
 def onnx_output_names(detector: nn.Module) -> list[str]:
@@ -95,84 +70,22 @@ def onnx_output_names(detector: nn.Module) -> list[str]:
 
     Args:
         detector: a ``MoGDEMono3D`` (or a plain single-stage mono3D detector, then without the
-            GDE outputs) with a SMOKE or GUPNet head.
+            GDE outputs) with a head that has an ONNX core (SMOKE, GUPNet, M3D-RPN,
+            MonoPair).
 
     Returns:
-        the head's outputs (``SMOKE_OUTPUTS`` or ``GUPNET_OUTPUTS``), then ``ground_depth``,
-        ``pitch``, ``roll`` (degrees) when the detector has a GDE.
+        the head's outputs (its core's ``output_names``), then ``ground_depth``, ``pitch``,
+        ``roll`` (degrees) when the detector has a GDE.
     """
-    head = list(SMOKE_OUTPUTS if _core(detector) == 'smoke' else GUPNET_OUTPUTS)
+    head = list(onnx_core(detector.bbox_head).output_names)
     return head + (list(GDE_OUTPUTS) if getattr(detector, 'gde', None) is not None else [])
-
-
-class _RoIAlignOpset16(torch.autograd.Function):
-    """mmcv's aligned RoIAlign in PyTorch; ONNX ``RoiAlign`` (opset 16, half-pixel) in export."""
-
-    @staticmethod
-    def forward(
-        ctx: Any,
-        feat: Tensor,
-        rois: Tensor,
-        output_size: tuple[int, int],
-        spatial_scale: float,
-        sampling_ratio: int,
-    ) -> Tensor:
-        from mmcv.ops import roi_align
-
-        return roi_align(feat, rois, output_size, spatial_scale, sampling_ratio, 'avg', True)
-
-    @staticmethod
-    def symbolic(
-        g: Any,
-        feat: Any,
-        rois: Any,
-        output_size: tuple[int, int],
-        spatial_scale: float,
-        sampling_ratio: int,
-    ) -> Any:
-        """ONNX: ``RoiAlign(feat, rois[:, 1:], int64(rois[:, 0]))``, half-pixel coordinates."""
-        from torch.onnx import TensorProtoDataType
-
-        idx = g.op('Gather', rois, g.op('Constant', value_t=torch.tensor(0)), axis_i=1)
-        idx = g.op('Cast', idx, to_i=TensorProtoDataType.INT64)
-        boxes = g.op('Gather', rois, g.op('Constant', value_t=torch.tensor([1, 2, 3, 4])), axis_i=1)
-        return g.op(
-            'RoiAlign',
-            feat,
-            boxes,
-            idx,
-            coordinate_transformation_mode_s='half_pixel',
-            mode_s='avg',
-            output_height_i=output_size[0],
-            output_width_i=output_size[1],
-            sampling_ratio_i=max(0, sampling_ratio),
-            spatial_scale_f=spatial_scale,
-        )
-
-
-class _ExportableRoIAlign(nn.Module):
-    """Stands in for an mmcv ``RoIAlign(aligned=True, pool_mode='avg')`` during export."""
-
-    def __init__(self, mmcv_roi_align: nn.Module) -> None:
-        super().__init__()
-        if not mmcv_roi_align.aligned or mmcv_roi_align.pool_mode != 'avg':
-            raise NotImplementedError('ONNX export: only aligned average RoIAlign is supported')
-        self.output_size = tuple(int(v) for v in mmcv_roi_align.output_size)
-        self.spatial_scale = float(mmcv_roi_align.spatial_scale)
-        self.sampling_ratio = int(mmcv_roi_align.sampling_ratio)
-
-    def forward(self, feat: Tensor, rois: Tensor) -> Tensor:
-        """``feat (B, C, h, w)``, ``rois (N, 5)`` (batch, x1, y1, x2, y2) -> ``(N, C, k, k)``."""
-        return _RoIAlignOpset16.apply(
-            feat, rois, self.output_size, self.spatial_scale, self.sampling_ratio
-        )
 
 
 class MoGDEOnnxWrapper(nn.Module):
     """The exportable network of a MoGDE detector: ``(img, cam2img) -> raw outputs``.
 
     Args:
-        detector: a built ``MoGDEMono3D`` (or baseline) with a SMOKE or GUPNet head, in eval
+        detector: a built ``MoGDEMono3D`` (or baseline) whose head has an ONNX core, in eval
             mode. Its modules are shared, not copied.
 
     ``forward(img (B, 3, H, W) normalised, cam2img (B, 3, 4))`` returns the tuple named by
@@ -182,7 +95,7 @@ class MoGDEOnnxWrapper(nn.Module):
     def __init__(self, detector: nn.Module) -> None:
         super().__init__()
         self.detector = detector
-        self.core = _core(detector)
+        self.core = onnx_core(detector.bbox_head)
         gde = getattr(detector, 'gde', None)
         if gde is not None and (gde.pose_source == 'gt' or gde.height_source == 'gt'):
             raise ValueError(
@@ -190,9 +103,15 @@ class MoGDEOnnxWrapper(nn.Module):
                 "export a model with 'predicted' or 'nominal' pose and 'fixed' or 'predicted' "
                 'height'
             )
-        self.roi_align = (
-            _ExportableRoIAlign(detector.bbox_head.roi_align) if self.core == 'gupnet' else None
-        )
+
+    def state_dict(self, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        """The module's state without the non-tensor extra states of its modules (e.g. a
+        head's flags): TorchScript tracing detaches every value of the state dict, and the flags
+        are constants of the traced graph."""
+        state = super().state_dict(*args, **kwargs)
+        for key in [k for k, v in state.items() if not isinstance(v, Tensor)]:
+            del state[key]
+        return state
 
     def ground(self, feats: Tensor, K: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """The GDE's ground depth map and pose from features and input intrinsics.
@@ -204,27 +123,8 @@ class MoGDEOnnxWrapper(nn.Module):
         Returns:
             (ground_depth ``(B, 1, h, w)``, pitch ``(B,)`` degrees, roll ``(B,)`` degrees).
         """
-        gde = self.detector.gde
-        head_out = gde.pose_head(feats, K, gde.stride) if gde.pose_head is not None else None
-        if gde.pose_source == 'predicted':
-            pitch, roll = head_out['pitch'], head_out['roll']
-        else:
-            pitch = K.new_zeros(K.shape[0])
-            roll = K.new_zeros(K.shape[0])
-        if gde.height_source == 'predicted':
-            height = head_out['height']
-        else:
-            height = torch.full_like(pitch, gde.cam_height)
-        depth = ground_disparity_encoding(
-            K,
-            ground_normal(pitch, roll),
-            height,
-            (feats.shape[2], feats.shape[3]),
-            gde.stride,
-            baseline=gde.baseline,
-            b=gde.b,
-        )
-        return depth, torch.rad2deg(pitch), torch.rad2deg(roll)
+        out = self.detector.gde.ground_from_features(feats, K)
+        return out['ground_depth'], out['pitch'], out['roll']
 
     def forward(self, img: Tensor, cam2img: Tensor) -> tuple[Tensor, ...]:
         """``img (B, 3, H, W)``, ``cam2img (B, 3, 4)`` -> raw outputs (see the class doc)."""
@@ -237,57 +137,16 @@ class MoGDEOnnxWrapper(nn.Module):
             if det.fusion is not None:
                 feats[level] = det.fusion(feats[level], depth)
             extra = (depth, pitch, roll)
-        if self.core == 'smoke':
-            cls_scores, bbox_preds = det.bbox_head.forward(tuple(feats))
-            return (cls_scores[0], bbox_preds[0]) + extra
-        return self._gupnet(tuple(feats), cam2img) + extra
-
-    def _gupnet(self, feats: tuple[Tensor, ...], P: Tensor) -> tuple[Tensor, ...]:
-        """GUPNet's dense outputs and its RoI stage on the top-k peaks (static k)."""
-        from mmdet.models.utils.gaussian_target import get_local_maximum, get_topk_from_heatmap
-
-        head = self.detector.bbox_head
-        heatmap, offset_2d, size_2d, feat = head.forward(feats)
-        cfg = head.test_cfg
-        bsz, _, h, w = heatmap.shape
-        k = min(int(cfg['topk']), h * w * head.num_classes)
-        heat = torch.sigmoid(heatmap).clamp(1e-4, 1 - 1e-4)
-        heat = get_local_maximum(heat, kernel=cfg['local_maximum_kernel'])
-        scores, _, labels, ys, xs = get_topk_from_heatmap(heat, k=k)
-        b = torch.arange(bsz, device=heat.device).repeat_interleave(k)
-        ys, xs = ys.reshape(-1).long(), xs.reshape(-1).long()
-        labels, scores = labels.reshape(-1), scores.reshape(-1)
-        cells = torch.stack([xs, ys], dim=1)
-        flat = ys * w + xs + b * (h * w)  # row of each peak in the (B h w, c) maps
-        off = offset_2d.permute(0, 2, 3, 1).reshape(bsz * h * w, 2).index_select(0, flat)
-        size = size_2d.permute(0, 2, 3, 1).reshape(bsz * h * w, 2).index_select(0, flat)
-        centre = cells.to(off) + off
-        boxes = torch.cat([centre - size / 2, centre + size / 2], dim=1)
-        proj = P.index_select(0, b)
-        mmcv_roi_align = head.roi_align
-        head.roi_align = self.roi_align
-        try:
-            roi = head.roi_forward(feat, b, boxes, labels, proj)
-        finally:
-            head.roi_align = mmcv_roi_align
-        return (
-            heatmap,
-            offset_2d,
-            size_2d,
-            scores.reshape(bsz, k),
-            labels.reshape(bsz, k),
-            cells.reshape(bsz, k, 2),
-            boxes.reshape(bsz, k, 4),
-            roi['depth'].reshape(bsz, k),
-            roi['depth_log_var'].reshape(bsz, k),
-            roi['offset_3d'].reshape(bsz, k, 2),
-            roi['size_offset'].reshape(bsz, k, 3),
-            roi['h3d_log_var'].reshape(bsz, k),
-            roi['heading'].reshape(bsz, k, -1),
-        )
+        return self.core.forward(tuple(feats), cam2img) + extra
 
 
 # ---------------------------------------------------------------------------------- symbolics
+
+#: TensorProto type of each scalar type name of the exporter's values
+_ONNX_TYPES = {'Bool': 9, 'Long': 7, 'Int': 6, 'Float': 1, 'Double': 11, 'Half': 10}
+#: torch ScalarType number (uint8, int8, int16, int32, int64, half, float, double, bool) ->
+#: TensorProto type
+_SCALAR_TO_ONNX = {0: 2, 1: 3, 2: 5, 3: 6, 4: 7, 5: 10, 6: 1, 7: 11, 11: 9}
 
 
 def _hypot_symbolic(g: Any, a: Any, b: Any) -> Any:
@@ -304,7 +163,92 @@ def _logaddexp_symbolic(g: Any, a: Any, b: Any) -> Any:
     return g.op('Add', g.op('Max', a, b), g.op('Softplus', gap))
 
 
-_ONNX_TYPES = {'Long': 7, 'Int': 6, 'Float': 1, 'Double': 11, 'Half': 10}  # TensorProto types
+def _triu_indices_symbolic(g: Any, row: Any, col: Any, offset: Any, *args: Any) -> Any:
+    # (2, Q) row-major (i, j) with j - i >= offset: NonZero of that mask (row-major, as torch)
+    from torch.onnx import symbolic_helper
+
+    def scalar(v: Any) -> Any:
+        if symbolic_helper._is_value(v):
+            return g.op(
+                'Cast',
+                g.op('Reshape', v, g.op('Constant', value_t=torch.tensor([]).long())),
+                to_i=_ONNX_TYPES['Long'],
+            )
+        return g.op('Constant', value_t=torch.tensor(int(v)))
+
+    zero, one = (g.op('Constant', value_t=torch.tensor(v)) for v in (0, 1))
+    i = g.op('Range', zero, scalar(row), one)
+    j = g.op('Range', zero, scalar(col), one)
+    axis = [g.op('Constant', value_t=torch.tensor([a])) for a in (1, 0)]
+    diff = g.op('Sub', g.op('Unsqueeze', j, axis[1]), g.op('Unsqueeze', i, axis[0]))
+    off = symbolic_helper._maybe_get_const(offset, 'i')
+    return g.op(
+        'NonZero', g.op('GreaterOrEqual', diff, g.op('Constant', value_t=torch.tensor(off)))
+    )
+
+
+def _atan2_symbolic(g: Any, y: Any, x: Any) -> Any:
+    # the exporter's own quadrant rule; onnxruntime's Atan is float32 only, so a float64
+    # atan2 takes its arctangent in float32 (MonoPair's pair azimuths)
+    slope = g.op('Div', y, x)
+    if _float_kind(y, 'atan2') == 'Double':
+        atan = g.op('Atan', g.op('Cast', slope, to_i=_ONNX_TYPES['Float']))
+        atan = g.op('Cast', atan, to_i=_ONNX_TYPES['Double'])
+    else:
+        atan = g.op('Atan', slope)
+    zero = g.op('CastLike', g.op('Constant', value_t=torch.tensor(0.0)), y)
+    pi = g.op('CastLike', g.op('Constant', value_t=torch.tensor(math.pi)), y)
+    upper = g.op('Where', g.op('Greater', y, zero), g.op('Add', atan, pi), g.op('Sub', atan, pi))
+    return g.op('Where', g.op('Less', x, zero), upper, atan)
+
+
+def _index_add_symbolic(
+    g: Any, x: Any, dim: Any, index: Any, source: Any, alpha: Any = None
+) -> Any:
+    # the exporter's own silently drops repeated indices (MonoPair's normal equations add many
+    # terms into one block): ScatterElements with reduction 'add' accumulates them
+    from torch.onnx import symbolic_helper
+
+    rank = symbolic_helper._get_tensor_rank(source)
+    axis = symbolic_helper._maybe_get_const(dim, 'i')
+    if rank is None or not isinstance(axis, int):
+        raise NotImplementedError('ONNX export: index_add needs a known rank and a constant dim')
+    axis %= rank
+    if alpha is not None and symbolic_helper._maybe_get_const(alpha, 'f') not in (1, 1.0, None):
+        source = g.op('Mul', source, g.op('CastLike', alpha, source))
+    shape = [1] * rank
+    shape[axis] = -1
+    index = g.op('Reshape', index, g.op('Constant', value_t=torch.tensor(shape)))
+    index = g.op('Expand', index, g.op('Shape', source))
+    return g.op('ScatterElements', x, index, source, axis_i=axis, reduction_s='add')
+
+
+def _eye_symbolic(g: Any, *args: Any) -> Any:
+    # the exporter's own EyeLike keeps the requested type, and onnxruntime has no bool EyeLike
+    # (MonoPair's pair rule builds a bool identity): the float identity, cast
+    from torch.onnx import symbolic_helper
+
+    if len(args) not in (5, 6):
+        raise NotImplementedError(f'ONNX export: aten::eye with {len(args)} arguments')
+    sizes, dtype = (args[:1] * 2, args[1]) if len(args) == 5 else (args[:2], args[2])
+    shape = g.op(
+        'Concat',
+        *[
+            g.op(
+                'Reshape',
+                g.op('Cast', v, to_i=_ONNX_TYPES['Long']),
+                g.op('Constant', value_t=torch.tensor([1])),
+            )
+            for v in sizes
+        ],
+        axis_i=0,
+    )
+    zeros = g.op('ConstantOfShape', shape, value_t=torch.tensor([0.0]))
+    scalar = symbolic_helper._maybe_get_const(dtype, 'i')
+    to = _SCALAR_TO_ONNX.get(scalar if isinstance(scalar, int) else 6)
+    if to is None:
+        raise NotImplementedError(f'ONNX export: aten::eye of scalar type {scalar}')
+    return g.op('Cast', g.op('EyeLike', zeros), to_i=to)
 
 
 def _floor_divide_symbolic(g: Any, a: Any, b: Any) -> Any:
@@ -320,12 +264,41 @@ def _floor_divide_symbolic(g: Any, a: Any, b: Any) -> Any:
 
 
 def _solve_symbolic(g: Any, A: Any, B: Any, left: Any) -> Any:
-    # A^-1 = [c1 x c2; c2 x c0; c0 x c1] / det(A) for the columns c_j of a 3x3 A.
+    """``linalg_solve(A, B)`` for a square ``A (..., n, n)``: the closed-form inverse when ``n``
+    is 3 at export, else Gauss-Jordan elimination with partial pivoting (an ONNX ``Loop`` over
+    the ``n`` columns). ``B`` is ``(..., n)`` (a vector per matrix) or ``(..., n, k)``, with
+    the batch shape of ``A``."""
     from torch.onnx import symbolic_helper
 
     if not symbolic_helper._maybe_get_const(left, 'b'):
         raise NotImplementedError('ONNX export: linalg_solve(left=False) is not supported')
+    rank_a = symbolic_helper._get_tensor_rank(A)
+    rank_b = symbolic_helper._get_tensor_rank(B)
+    if rank_a is None or rank_b is None:
+        raise NotImplementedError('ONNX export: linalg_solve needs inputs of a known rank')
+    vector = rank_b == rank_a - 1
+    if vector:
+        B = g.op('Unsqueeze', B, g.op('Constant', value_t=torch.tensor([-1])))
+    sizes = symbolic_helper._get_tensor_sizes(A)
+    if sizes is not None and sizes[-1] == 3:
+        X = _solve_3x3(g, A, B)
+    else:
+        X = _gauss_jordan(g, A, B, _float_kind(A, 'linalg_solve'))
+    if vector:
+        X = g.op('Squeeze', X, g.op('Constant', value_t=torch.tensor([-1])))
+    return X
 
+
+def _float_kind(x: Any, what: str) -> str:
+    """The scalar type name ('Float', 'Double', 'Half') of ``x``, an input of ``what``."""
+    kind = x.type().scalarType() if x.type().kind() == 'TensorType' else None
+    if kind not in ('Float', 'Double', 'Half'):
+        raise NotImplementedError(f'ONNX export: {what} of a {kind} tensor')
+    return kind
+
+
+def _solve_3x3(g: Any, A: Any, B: Any) -> Any:
+    # A^-1 = [c1 x c2; c2 x c0; c0 x c1] / det(A) for the columns c_j of a 3x3 A.
     def const(values: Sequence[int]) -> Any:
         return g.op('Constant', value_t=torch.tensor(values, dtype=torch.long))
 
@@ -346,9 +319,59 @@ def _solve_symbolic(g: Any, A: Any, B: Any, left: Any) -> Any:
     return g.op('MatMul', inv, B)
 
 
+def _gauss_jordan(g: Any, A: Any, B: Any, kind: str) -> Any:
+    """``A^-1 B`` for ``A (..., n, n)``, ``B (..., n, k)`` of the float type ``kind``: for
+    each column ``j`` (an ONNX ``Loop``), the row of the largest ``|a_ij|`` (``i >= j``, the
+    first of equals, as LAPACK) is swapped into row ``j``, divided by its pivot and subtracted
+    from every other row."""
+    import dataclasses
+
+    float_type = _ONNX_TYPES[kind]
+
+    def const(ctx: Any, value: Any) -> Any:
+        return ctx.op('Constant', value_t=torch.tensor(value))
+
+    n = g.op('Gather', g.op('Shape', A), const(g, -1), axis_i=0)  # () int64
+    index = g.op('Range', const(g, 0), n, const(g, 1))  # (n,)
+    rows = g.op('Unsqueeze', index, const(g, [-1]))  # (n, 1)
+    true = g.op('Cast', const(g, 1), to_i=_ONNX_TYPES['Bool'])
+    loop = g.op('Loop', n, true, g.op('Concat', A, B, axis_i=-1))
+    block = loop.node().addBlock()
+    body = dataclasses.replace(g, block=block)
+    j, _, Ab = (block.addInputToBlock() for _ in range(3))  # iteration, condition, [A | B]
+
+    def op(name: str, *args: Any, **kw: Any) -> Any:
+        return body.op(name, *args, **kw)
+
+    j1 = op('Unsqueeze', j, const(body, [0]))  # (1,)
+    below = op('Cast', op('GreaterOrEqual', index, j), to_i=float_type)  # rows i >= j
+    col = op('Gather', Ab, j, axis_i=-1)  # (..., n)
+    # |a_ij| on the rows i >= j, -1 above (never chosen)
+    cand = op(
+        'Add',
+        op('Mul', op('Abs', col), below),
+        op('Sub', below, op('CastLike', const(body, 1.0), below)),
+    )
+    p = op('ArgMax', cand, axis_i=-1, keepdims_i=1)  # (..., 1)
+    is_p = op('Cast', op('Equal', rows, op('Unsqueeze', p, const(body, [-1]))), to_i=float_type)
+    e_j = op('Cast', op('Equal', rows, j), to_i=float_type)  # (n, 1)
+    row_p = op('ReduceSum', op('Mul', is_p, Ab), const(body, [-2]), keepdims_i=1)
+    row_j = op('Gather', Ab, j1, axis_i=-2)  # (..., 1, n + k)
+    Ab = op('Add', Ab, op('Mul', op('Sub', e_j, is_p), op('Sub', row_p, row_j)))
+    pivot_row = op('Div', row_p, op('Gather', row_p, j1, axis_i=-1))
+    Ab = op('Sub', Ab, op('Mul', op('Sub', op('Gather', Ab, j1, axis_i=-1), e_j), pivot_row))
+    block.registerOutput(op('Identity', true))
+    block.registerOutput(Ab)
+    start = g.op('Unsqueeze', n, const(g, [0]))
+    end = const(g, [torch.iinfo(torch.int64).max])
+    return g.op('Slice', loop, start, end, const(g, [-1]))
+
+
 def register_onnx_symbolics(opset: int = DEFAULT_OPSET) -> None:
-    """ONNX symbolics: ``aten::hypot``, ``rad2deg``, ``logaddexp``, ``linalg_solve`` (3x3), and
-    a ``floor_divide`` that floors (the exporter's own truncates).
+    """ONNX symbolics (process-wide): ``aten::hypot``, ``rad2deg``, ``logaddexp``,
+    ``linalg_solve`` (square systems), ``triu_indices``, and in place of the exporter's own a
+    ``floor_divide`` that floors, an ``index_add`` that adds repeated indices up, an ``eye`` of
+    any type and an ``atan2`` of float64 too (see the module docstring).
 
     Args:
         opset: the opset the symbolics are registered for (>= 15: ``CastLike``;
@@ -361,6 +384,10 @@ def register_onnx_symbolics(opset: int = DEFAULT_OPSET) -> None:
     torch.onnx.register_custom_op_symbolic('aten::floor_divide', _floor_divide_symbolic, opset)
     torch.onnx.register_custom_op_symbolic('aten::logaddexp', _logaddexp_symbolic, opset)
     torch.onnx.register_custom_op_symbolic('aten::linalg_solve', _solve_symbolic, opset)
+    torch.onnx.register_custom_op_symbolic('aten::triu_indices', _triu_indices_symbolic, opset)
+    torch.onnx.register_custom_op_symbolic('aten::eye', _eye_symbolic, opset)
+    torch.onnx.register_custom_op_symbolic('aten::atan2', _atan2_symbolic, opset)
+    torch.onnx.register_custom_op_symbolic('aten::index_add', _index_add_symbolic, opset)
 
 
 def export_onnx(
@@ -369,6 +396,7 @@ def export_onnx(
     img: Tensor,
     cam2img: Tensor,
     opset: int = DEFAULT_OPSET,
+    pure_dcn: bool = True,
 ) -> list[str]:
     """Export ``detector`` (eval mode) to ONNX at the size of ``img``.
 
@@ -380,6 +408,10 @@ def export_onnx(
         cam2img: ``(B, 3, 4)`` (or ``(B, 3, 3)``) example projection of the input image; its
             f_y fixes the pose head's pre-pooling factor.
         opset: ONNX opset (>= 16 for ``GridSample``).
+        pure_dcn: export mmcv's DCNv2 layers as
+            :class:`~mogde_plugin.models.layers.deform_conv.MoGDEDCNv2` (standard operators;
+            ``detector`` itself is left as it is). False keeps mmcv's custom operator
+            ``mmcv::MMCVModulatedDeformConv2d``, for runtimes that have mmcv's operators only.
 
     Returns:
         the output names, in order.
@@ -391,6 +423,9 @@ def export_onnx(
     cam2img = _as_projection(cam2img, img.shape[0])
     register_onnx_symbolics(opset)
     detector = detector.eval()
+    if pure_dcn:
+        detector = copy.deepcopy(detector)
+        use_pure_dcn(detector)
     wrapper = MoGDEOnnxWrapper(detector).eval()
     names = onnx_output_names(detector)
     with torch.no_grad():
@@ -476,47 +511,13 @@ def predict_from_raw(
     Args:
         detector: the detector that was exported.
         outputs: the exported outputs (arrays or tensors), order of :func:`onnx_output_names`.
-        batch_img_metas: the metainfo of each image (``cam2img``, ``trans_mat`` for SMOKE;
-            ``input_cam2img`` for GUPNet; ``box_type_3d``).
+        batch_img_metas: the metainfo of each image, as the head's decoding reads it (SMOKE:
+            ``cam2img``, ``trans_mat``; GUPNet: the network-input camera; M3D-RPN:
+            ``img_shape`` and the network-input camera; all: ``box_type_3d``).
 
     Returns:
         per image an ``InstanceData`` with ``bboxes_3d``, ``scores_3d``, ``labels_3d``.
     """
     names = onnx_output_names(detector)
     t = {n: torch.as_tensor(np.asarray(o)) for n, o in zip(names, outputs)}
-    head = detector.bbox_head
-    if _core(detector) == 'smoke':
-        return head.predict_by_feat([t['cls_score']], [t['bbox_pred']], batch_img_metas)
-    from mmengine.structures import InstanceData
-
-    bsz, k = t['topk_scores'].shape
-    P = torch.stack(
-        [
-            _as_projection(
-                torch.as_tensor(np.asarray(m.get('input_cam2img', m.get('cam2img')))[None]), 1
-            )[0]
-            for m in batch_img_metas
-        ]
-    )
-    b = torch.arange(bsz).repeat_interleave(k)
-    labels = t['topk_labels'].reshape(-1).long()
-    centres, dims, yaw = head.bbox_coder.decode(
-        labels,
-        t['topk_cells'].reshape(-1, 2).long(),
-        t['offset_3d'].reshape(-1, 2),
-        t['depth'].reshape(-1),
-        t['size_offset'].reshape(-1, 3),
-        t['heading'].reshape(bsz * k, -1),
-        P[b],
-    )
-    scores = t['topk_scores'].reshape(-1) * torch.exp(-t['depth_log_var'].reshape(-1))
-    boxes3d = torch.cat([centres, dims, yaw[:, None]], dim=1)
-    results = []
-    for i, meta in enumerate(batch_img_metas):
-        sel = (b == i) & (scores > head.test_cfg['score_thr'])
-        res = InstanceData()
-        res.bboxes_3d = meta['box_type_3d'](boxes3d[sel], box_dim=7, origin=(0.5, 0.5, 0.5))
-        res.scores_3d = scores[sel]
-        res.labels_3d = labels[sel]
-        results.append(res)
-    return results
+    return onnx_core(detector.bbox_head).decode(t, batch_img_metas)

@@ -6,7 +6,11 @@
 - `kitti_metric`: ``MoGDEKittiMetric`` (registered in mmdet3d's ``METRICS``), a drop-in for
   ``KittiMetric``.
 - `distance_metric`: ``MoGDEDistanceKittiMetric`` (registered), ``MoGDEKittiMetric``'s figures
-  plus AP40, depth errors and pose errors per ground-truth distance bin.
+  plus AP40, depth errors and pose errors per ground-truth distance bin, computed by
+  `distance_eval` (pure functions on KITTI annotation dicts).
+
+The camera moves the metrics undo (``undo_camera_rotation``) are in
+:mod:`mogde_plugin.structures`.
 """
 
 from .distance_metric import MoGDEDistanceKittiMetric

@@ -21,37 +21,32 @@ Differences from ``KittiMetric``:
   evaluation of docs/robustness.md): the ground truth is read from ``ann_file``, i.e. in the
   ORIGINAL camera frame, while a model that saw a rotated image predicts in the rotated
   frame. With ``undo_camera_perturbation=True`` (the default) ``process`` maps each
-  sample's predictions back with the inverse of the packed ``cam_rotation`` (see
-  :func:`undo_camera_rotation`) before anything else reads them; samples whose
-  ``cam_rotation`` is the identity (or absent, for pipelines without the MoGDE transforms)
-  are left untouched, so unperturbed evaluation is unchanged.
+  sample's predictions back with the inverse of the packed ``cam_rotation``
+  (`mogde_plugin.structures.boxes.undo_camera_rotation`) before anything else reads them;
+  samples whose ``cam_rotation`` is the identity (or absent, for pipelines without the MoGDE
+  transforms) are left untouched, so unperturbed evaluation is unchanged.
 """
 
 from __future__ import annotations
 
-import copy
 import os
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence
 
 import mmengine
 import numpy as np
-import torch
 from mmdet3d.evaluation.metrics import KittiMetric
 from mmdet3d.registry import METRICS
-from mmdet3d.structures import CameraInstance3DBoxes
 from mmengine.logging import MMLogger, print_log
 
-from mogde_plugin.datasets.transforms.camera_pose import rotate_camera_boxes
-from mogde_plugin.datasets.transforms.camera_state import split_projection
-from mogde_plugin.geometry.camera import rotation_homography
+from mogde_plugin.structures.boxes import undo_camera_rotation
 
 from .kitti_eval import kitti_eval
 
-__all__ = ['MoGDEKittiMetric', 'format_kitti_result_line', 'undo_camera_rotation']
+__all__ = ['MoGDEKittiMetric', 'format_kitti_result_line']
 
-#: Largest deviation from orthonormality accepted for a packed ``cam_rotation``.
-ROTATION_ATOL = 1e-5
+#: Name of the metric in the errors of :func:`undo_camera_rotation`.
+_UNDO_WHO = 'MoGDEKittiMetric(undo_camera_perturbation=True)'
 
 #: Key of each processed result holding the angle (degrees) of the rotation undone on it
 #: (0 when none); ignored by ``format_results``, which only reads ``pred_instances*``.
@@ -88,140 +83,10 @@ def format_kitti_result_line(
     )
 
 
-def _describe(data_sample: Mapping[str, Any]) -> str:
-    """``sample_idx`` and image path of a data sample, for error messages."""
-    parts = [f'{k}={data_sample[k]}' for k in ('sample_idx', 'img_path') if k in data_sample]
-    return ', '.join(parts) if parts else 'a data sample without sample_idx / img_path'
-
-
 def _rotation_angle_deg(R: Any) -> float:
     """Angle of a rotation matrix ``(3, 3)`` in degrees, ``acos((trace R - 1) / 2)``."""
     cos = (np.trace(np.asarray(R, dtype=np.float64)) - 1.0) / 2.0
     return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
-
-
-def _rotation_was_applied(data_sample: Mapping[str, Any]) -> bool:
-    """Whether metas other than ``cam_rotation`` say a camera rotation was applied."""
-    delta = data_sample.get('cam_pose_delta')
-    if delta is not None and np.any(np.asarray(delta, dtype=np.float64) != 0):
-        return True
-    warp = data_sample.get('img_warp')
-    if warp is not None:
-        warp = np.asarray(warp, dtype=np.float64)
-        if warp.shape == (3, 3) and not np.allclose(warp[2], (0.0, 0.0, warp[2, 2]), atol=1e-12):
-            return True  # a projective (not affine) pixel map: only a rotation makes one
-    return False
-
-
-def undo_camera_rotation(data_sample: Dict[str, Any]) -> bool:
-    """Map the predictions of one sample from the rotated camera frame back to the original.
-
-    ``RandomCameraPose`` moved the scene by ``X -> R (X + t) - t`` (``R`` = the packed
-    ``cam_rotation``, ``t`` = the colour camera's offset in ``cam2img = [K | K t]``) and warped
-    the image by ``H = K R K^-1``. The inverse is applied here, symmetric with the transform:
-
-    - ``pred_instances_3d.bboxes_3d`` (``CameraInstance3DBoxes``) ->
-      ``rotate_camera_boxes(boxes, R^T, t)``: gravity centres exact, dimensions kept, yaw =
-      the back-rotated heading projected on the camera x-z plane (the tilt a rotated upright
-      box would have is dropped, as in the transform). The metric recomputes the 2D boxes of
-      3D predictions from these boxes with the info's ``P2``, so those follow.
-    - ``pred_instances.bboxes`` (2D-only predictions, pixels of the loaded image size) ->
-      enclosing box of the four corners mapped by ``H^-1 = K R^T K^-1``, clipped to
-      ``ori_shape`` when present. Exact for the corners; the enclosing box of a rolled box is
-      larger than the box itself (a ``w x h`` box about ``h |roll|`` wider and ``w |roll|``
-      taller, roll in radians).
-
-    Samples without ``cam_rotation``, or with the identity, are left unchanged.
-
-    Args:
-        data_sample: one sample as ``BaseMetric.process`` receives it (a dict holding the
-            metainfo keys and ``pred_instances_3d`` / ``pred_instances`` dicts); modified in
-            place (new box objects are stored, the caller's box objects are not changed).
-
-    Returns:
-        True if predictions were mapped back (``cam_rotation`` present and not the identity).
-
-    Raises:
-        KeyError: the metas say a rotation was applied (``cam_pose_delta`` non-zero or a
-            projective ``img_warp``) but ``cam_rotation`` is missing, or ``cam_rotation`` is
-            there but ``cam2img`` is not.
-        ValueError: ``cam_rotation`` is not a 3x3 rotation, the sample was flipped after the
-            rotation, or the 3D predictions are not camera boxes.
-    """
-    who = 'MoGDEKittiMetric(undo_camera_perturbation=True)'
-    if 'cam_rotation' not in data_sample or data_sample['cam_rotation'] is None:
-        if _rotation_was_applied(data_sample):
-            raise KeyError(
-                f'{who}: {_describe(data_sample)} was perturbed by a camera rotation '
-                '(cam_pose_delta / img_warp) but its metas have no cam_rotation, so its '
-                'predictions cannot be mapped back to the frame of the ground truth. Pack '
-                "with MoGDEPack3DDetInputs (or add 'cam_rotation' and 'cam2img' to "
-                'Pack3DDetInputs.meta_keys).'
-            )
-        return False
-    R = np.asarray(data_sample['cam_rotation'], dtype=np.float64)
-    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
-        raise ValueError(f'{who}: cam_rotation of {_describe(data_sample)} is not a finite 3x3')
-    if not np.allclose(R @ R.T, np.eye(3), rtol=0.0, atol=ROTATION_ATOL) or np.linalg.det(R) <= 0:
-        raise ValueError(
-            f'{who}: cam_rotation of {_describe(data_sample)} is not a rotation: {R.tolist()}'
-        )
-    if np.array_equal(R, np.eye(3)):
-        return False
-    if data_sample.get('flip', False):
-        raise ValueError(
-            f'{who}: {_describe(data_sample)} was flipped after its camera rotation; '
-            'test-time flips are not supported with a camera perturbation'
-        )
-    if data_sample.get('cam2img') is None:
-        raise KeyError(
-            f'{who}: {_describe(data_sample)} has a cam_rotation but no cam2img in its metas: '
-            'the rotation centre (the camera offset t of cam2img = [K | K t]) is unknown'
-        )
-    K, t = split_projection(data_sample['cam2img'])
-
-    pred_3d = data_sample.get('pred_instances_3d')
-    if pred_3d is not None and 'bboxes_3d' in pred_3d:
-        boxes = pred_3d['bboxes_3d']
-        if not isinstance(boxes, CameraInstance3DBoxes):
-            raise ValueError(
-                f'{who}: the 3D predictions of {_describe(data_sample)} are '
-                f'{type(boxes).__name__}, not CameraInstance3DBoxes: cannot undo a camera '
-                'rotation on them'
-            )
-        tensor = boxes.tensor
-        back = rotate_camera_boxes(tensor.detach().cpu().numpy(), R.T, t)
-        moved = copy.copy(boxes)  # same box type and settings; keeps the tensor's dtype
-        moved.tensor = torch.as_tensor(back, dtype=tensor.dtype, device=tensor.device)
-        pred_3d['bboxes_3d'] = moved
-
-    pred_2d = data_sample.get('pred_instances')
-    if pred_2d is not None and 'bboxes' in pred_2d and len(pred_2d['bboxes']):
-        bboxes = pred_2d['bboxes']
-        bb = np.asarray(torch.as_tensor(bboxes).detach().cpu().numpy(), dtype=np.float64)
-        x1, y1, x2, y2 = bb[:, 0], bb[:, 1], bb[:, 2], bb[:, 3]
-        corners = np.stack(
-            [
-                np.stack([x1, y1], 1),
-                np.stack([x2, y1], 1),
-                np.stack([x2, y2], 1),
-                np.stack([x1, y2], 1),
-            ],
-            axis=1,
-        )
-        H_inv = rotation_homography(K, R.T)
-        p = np.concatenate([corners, np.ones_like(corners[..., :1])], axis=-1) @ H_inv.T
-        uv = p[..., :2] / p[..., 2:3]
-        new = bb.copy()
-        new[:, :2] = uv.min(axis=1)
-        new[:, 2:4] = uv.max(axis=1)
-        if data_sample.get('ori_shape') is not None:
-            height, width = data_sample['ori_shape'][:2]
-            new[:, [0, 2]] = new[:, [0, 2]].clip(0, width - 1)
-            new[:, [1, 3]] = new[:, [1, 3]].clip(0, height - 1)
-        like = torch.as_tensor(bboxes)
-        pred_2d['bboxes'] = torch.as_tensor(new, dtype=like.dtype, device=like.device)
-    return True
 
 
 @METRICS.register_module()
@@ -258,7 +123,9 @@ class MoGDEKittiMetric(KittiMetric):
         """
         angles = []
         for data_sample in data_samples:
-            undone = self.undo_camera_perturbation and undo_camera_rotation(data_sample)
+            undone = self.undo_camera_perturbation and undo_camera_rotation(
+                data_sample, who=_UNDO_WHO
+            )
             angles.append(_rotation_angle_deg(data_sample['cam_rotation']) if undone else 0.0)
         super().process(data_batch, data_samples)
         for result, angle in zip(self.results[len(self.results) - len(angles) :], angles):

@@ -1,10 +1,10 @@
-"""Pure formulas of a monocular 3D box code (GUPNet-style): heading bins, observation angle,
-back-projection and geometric depth with its propagated uncertainty. No mmdet3d imports.
+"""Pure formulas of a monocular 3D box code (GUPNet-style): heading bins, back-projection and
+geometric depth with its propagated uncertainty. No mmdet3d imports.
 
-Conventions: KITTI rectified camera (x right, y down, z forward); ``yaw`` is KITTI's
-``rotation_y`` (= mmdet3d's camera-box yaw); ``alpha`` is KITTI's observation angle,
-``alpha = yaw - atan2(x, z)`` for a box centred at ``(x, y, z)``. Uncertainties are
-**log-variances** ``s = log sigma^2`` throughout (sigma in the quantity's own unit).
+Conventions: KITTI rectified camera (x right, y down, z forward); angles as in
+:mod:`mogde_plugin.geometry.angles` (which holds the yaw <-> observation angle conversion).
+Uncertainties are **log-variances** ``s = log sigma^2`` throughout (sigma in the quantity's own
+unit).
 """
 
 from __future__ import annotations
@@ -14,23 +14,17 @@ import math
 import torch
 from torch import Tensor
 
+from .angles import wrap_angle
+
 __all__ = [
-    'wrap_angle',
     'heading_to_bin',
     'bin_to_heading',
-    'yaw_to_alpha',
-    'alpha_to_yaw',
     'unproject',
     'geometric_depth',
     'geometric_depth_log_variance',
     'sum_log_variance',
     'box_ray_grid',
 ]
-
-
-def wrap_angle(angle: Tensor) -> Tensor:
-    """Angles wrapped to ``[-pi, pi)``. Shape kept."""
-    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
 
 
 def heading_to_bin(angle: Tensor, num_bins: int = 12) -> tuple[Tensor, Tensor]:
@@ -65,16 +59,6 @@ def bin_to_heading(bins: Tensor, residual: Tensor, num_bins: int = 12) -> Tensor
         ``(...)`` radians.
     """
     return wrap_angle(bins.to(residual.dtype) * (2 * math.pi / num_bins) + residual)
-
-
-def yaw_to_alpha(yaw: Tensor, x: Tensor, z: Tensor) -> Tensor:
-    """Observation angle ``alpha = yaw - atan2(x, z)`` in ``[-pi, pi)``. All ``(...)``."""
-    return wrap_angle(yaw - torch.atan2(x, z))
-
-
-def alpha_to_yaw(alpha: Tensor, x: Tensor, z: Tensor) -> Tensor:
-    """Yaw ``yaw = alpha + atan2(x, z)`` in ``[-pi, pi)``. All ``(...)``."""
-    return wrap_angle(alpha + torch.atan2(x, z))
 
 
 def unproject(uv: Tensor, depth: Tensor, P: Tensor) -> Tensor:

@@ -15,6 +15,7 @@ Nothing here names a path of any particular machine; a lookup that finds nothing
 
 from __future__ import annotations
 
+import argparse
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -85,6 +86,18 @@ def kitti_labels_dir() -> Path | None:
     read it accept each of these layouts.
     """
     return _shared_child(KITTI_LABELS, _has_label_files)
+
+
+def add_kitti_mini_root_argument(parser: argparse.ArgumentParser, help: str) -> None:
+    """A command line's ``--root``: defaults to `kitti_mini_root`, required where none is
+    found (``help`` says what the root must hold)."""
+    default = kitti_mini_root()
+    parser.add_argument(
+        '--root',
+        default=None if default is None else str(default),
+        required=default is None,
+        help=help,
+    )
 
 
 def kitti_root() -> Path:

@@ -1,7 +1,14 @@
-"""The demo on any image: detector + GDE on one image, then the picture of :func:`render_demo`."""
+"""The demo on any image: detector + GDE on one image, then the picture of :func:`render_demo`.
+
+`run_demo` makes the picture; `main` is the command line of ``demo/mono_det_demo.py`` over it
+(`parse_args`, :data:`DEMO_HELP`).
+"""
 
 from __future__ import annotations
 
+import argparse
+import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Optional
 
@@ -10,7 +17,18 @@ import numpy as np
 from .drawing import render_demo
 from .inputs import build_detector, load_camera, load_image, prepare_sample
 
-__all__ = ['NO_WEIGHTS_NOTE', 'nominal_pose', 'run_demo']
+__all__ = ['DEMO_HELP', 'NO_WEIGHTS_NOTE', 'main', 'nominal_pose', 'parse_args', 'run_demo']
+
+#: The demo's command-line help.
+DEMO_HELP = """\
+MoGDE demo on any image: 3D boxes, bird's-eye view with distances, ground depth, horizon.
+
+    python demo/mono_det_demo.py IMAGE CONFIG [CHECKPOINT] --calib CALIB --out OUT.png
+
+CALIB is a KITTI calib .txt (its P2) or the intrinsics "fx,fy,cx,cy" (or the 9 numbers of K, or
+the 12 of a 3x4 P). Runs on CPU. Without CHECKPOINT no detector runs: the picture shows the
+ground depth map and the horizon of the nominal pose, and says that detections need weights.
+"""
 
 NO_WEIGHTS_NOTE = (
     'No checkpoint given: no detections (detections need trained weights); the ground depth '
@@ -85,3 +103,38 @@ def run_demo(
     if not cv2.imwrite(str(out), np.ascontiguousarray(picture[:, :, ::-1])):
         raise OSError(f'could not write {out}')
     return dict(pose=pose, num_boxes=0 if boxes is None else len(boxes), note=note)
+
+
+def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
+    """Command line of the demo (``sys.argv[1:]`` when ``argv`` is None)."""
+    p = argparse.ArgumentParser(
+        description=DEMO_HELP, formatter_class=argparse.RawTextHelpFormatter
+    )
+    p.add_argument('image', help='image file (e.g. demo/data/kitti/training/image_2/000008.png)')
+    p.add_argument('config', help='detector config')
+    p.add_argument('checkpoint', nargs='?', default=None, help='weights (.pth); optional')
+    p.add_argument('--calib', required=True, help='KITTI calib .txt, or "fx,fy,cx,cy"')
+    p.add_argument('--out', required=True, help='PNG to write')
+    p.add_argument('--score-thr', type=float, default=0.3, help='smallest score drawn')
+    return p.parse_args(argv)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the demo of the command line ``argv`` and print what it drew; returns the exit
+    status (2, with the error on one line of stderr, for a missing or malformed input)."""
+    args = parse_args(argv)
+    try:
+        info = run_demo(
+            args.image, args.config, args.checkpoint, args.calib, args.out, args.score_thr
+        )
+    except (FileNotFoundError, ValueError) as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    pose = info['pose']
+    print(
+        f'wrote {args.out}: {info["num_boxes"]} boxes, pitch {pose["pitch"]:+.2f} deg, '
+        f'roll {pose["roll"]:+.2f} deg, height {pose["height"]:.2f} m ({pose["source"]})'
+    )
+    if info['note']:
+        print(info['note'])
+    return 0

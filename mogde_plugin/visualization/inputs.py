@@ -139,7 +139,7 @@ def prepare_sample(model: Any, image_path: str | Path, cam2img: np.ndarray) -> d
     from mmdet3d.structures import get_box_type
     from mmengine.dataset import Compose, pseudo_collate
 
-    from mogde_plugin.datasets.transforms.ground_pose import NOMINAL_GROUND_POSE, make_ground_pose
+    from mogde_plugin.structures.ground_pose import NOMINAL_GROUND_POSE, make_ground_pose
 
     load_image(image_path)
     cfg = model.cfg

@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
 import numpy as np
 import pytest
+from data_helpers import EMBEDDED
 
 from mogde_plugin.analysis.check_eval import (
     CLASSES,
@@ -12,7 +17,9 @@ from mogde_plugin.analysis.check_eval import (
     evaluate,
     format_table,
     labels_as_predictions,
+    load_labels,
 )
+from mogde_plugin.utils.data_paths import repo_root
 
 
 def anno(objects: list[tuple[str, float, float]]) -> dict:
@@ -99,3 +106,20 @@ def test_format_table_rows() -> None:
     assert lines[2] == '| Car | 2D | 0.00 | 1.00 | 2.00 |'
     assert lines[-1] == '| Cyclist | 3D | 20.00 | 21.00 | 22.00 |'
     assert len(lines) == 2 + len(CLASSES) * len(METRICS)
+
+
+def test_tool_prints_the_scores_of_the_labels_it_reads(tmp_path) -> None:
+    """The command line on the embedded val split: one JSON object on stdout, the scores
+    of ``load_labels`` + ``labels_as_predictions`` + ``evaluate``. A folder without label
+    files is refused."""
+    tool = repo_root() / 'tools' / 'analysis_tools' / 'check_eval.py'
+    args = ['--root', str(EMBEDDED), '--split', 'val', '--json']
+    done = subprocess.run(
+        [sys.executable, str(tool), *args], capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    ids, gt = load_labels(str(EMBEDDED), 'val', None, None)
+    assert json.loads(done.stdout) == pytest.approx(evaluate(gt, labels_as_predictions(gt)))
+    assert f'{len(ids)} images' in done.stderr
+    with pytest.raises(FileNotFoundError, match='no label files'):
+        load_labels(None, 'val', str(tmp_path), None)

@@ -1,9 +1,11 @@
-"""The ground-depth oracle (DESIGN.md section 7): package helpers and the command line."""
+"""The ground-depth oracle (docs/ground_depth.md): package helpers and the command line."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
+import os
+import subprocess
+import sys
 import tarfile
 from pathlib import Path
 
@@ -14,6 +16,7 @@ from data_helpers import KITTI_LABELS, KITTI_ROOT, requires_kitti_labels
 from mogde_plugin.analysis.ground_depth_oracle import (
     binned_medians,
     car_bottom_centres,
+    collect,
     leave_one_out_planes,
     oracle_table,
     relative_depth_errors,
@@ -23,14 +26,10 @@ from mogde_plugin.datasets.kitti_io import KittiFormatError, read_label_file
 REPO = Path(__file__).resolve().parents[2]
 TRAIN = KITTI_ROOT / 'training'
 
-_spec = importlib.util.spec_from_file_location(
-    'ground_depth_oracle', REPO / 'tools' / 'analysis_tools' / 'ground_depth_oracle.py'
-)
-oracle = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(oracle)
+TOOL = REPO / 'tools' / 'analysis_tools' / 'ground_depth_oracle.py'
 
-# DESIGN.md section 7 (an independent measurement): (lo, hi, cars, fixed pose, per-frame plane)
-DESIGN_TABLE = [
+# docs/reports/ground_depth.md, measured independently: (lo, hi, cars, fixed pose, per-frame plane)
+PRIOR_TABLE = [
     (0, 10, 3781, 0.046, 0.025),
     (10, 20, 6707, 0.073, 0.021),
     (20, 30, 6660, 0.103, 0.028),
@@ -115,7 +114,7 @@ def test_hand_made_frames_with_calib_dir(tmp_path: Path) -> None:
     ] + ['Van 0.00 0 0.0 0 0 10 10 2.0 1.8 4.5 1.0 1.6 30.0 0.2']
     (labels / '000042.txt').write_text('\n'.join(lines) + '\n')
     (calib / '000042.txt').write_text((TRAIN / 'calib' / '000008.txt').read_text())
-    data = oracle.collect(labels, None, calib)
+    data = collect(labels, None, calib)
     assert len(data['loc']) == 4 and data['has_plane'].all()
     table = oracle_table(**data)
     rows = {(r['lo'], r['hi']): r for r in table['bins']}
@@ -130,45 +129,47 @@ def test_hand_made_frames_with_calib_dir(tmp_path: Path) -> None:
 
 # -------------------------------------------------------------------------- command line
 @requires_kitti_labels
-def test_reproduces_design_table_on_all_kitti_labels(capsys: pytest.CaptureFixture) -> None:
-    assert oracle.main(['--label-dir', str(KITTI_LABELS), '--json']) == 0
-    result = json.loads(capsys.readouterr().out)
+def test_reproduces_the_prior_table_on_all_kitti_labels() -> None:
+    result = oracle_table(**collect(KITTI_LABELS, None, None))
     assert result['n_cars'] == 28742
-    assert len(result['bins']) == len(DESIGN_TABLE)
-    for row, (lo, hi, n, nominal, plane) in zip(result['bins'], DESIGN_TABLE):
+    assert len(result['bins']) == len(PRIOR_TABLE)
+    for row, (lo, hi, n, nominal, plane) in zip(result['bins'], PRIOR_TABLE):
         assert (row['lo'], row['hi'], row['n']) == (lo, hi, n)
         assert abs(row['nominal'] - nominal) < 0.005, row
         assert abs(row['plane'] - plane) < 0.005, row
 
 
-def test_default_label_dir_comes_from_the_resolver(
-    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture
-) -> None:
+def _run_tool(data: Path) -> subprocess.CompletedProcess:
+    """The command line with ``--json`` and ``MOGDE_DATA=data``."""
+    env = dict(os.environ, MOGDE_DATA=str(data))
+    return subprocess.run(
+        [sys.executable, str(TOOL), '--json'], env=env, capture_output=True, text=True, timeout=300
+    )
+
+
+def test_default_label_dir_comes_from_the_resolver(tmp_path: Path) -> None:
     # MOGDE_DATA holding kitti_labels/ with the embedded label files (a copy)
     labels = tmp_path / 'kitti_labels'
     labels.mkdir()
     for p in sorted((TRAIN / 'label_2').glob('*.txt'))[:6]:
         (labels / p.name).write_text(p.read_text())
-    monkeypatch.setenv('MOGDE_DATA', str(tmp_path))  # read when main() builds its parser
-    assert oracle.main(['--json']) == 0
+    done = _run_tool(tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
     n_cars = sum(len(car_bottom_centres(read_label_file(p))) for p in labels.glob('*.txt'))
-    assert json.loads(capsys.readouterr().out)['n_cars'] == n_cars
+    assert json.loads(done.stdout)['n_cars'] == n_cars
     # nothing found and no --label-dir: a usage error that says where it looked
     (tmp_path / 'empty').mkdir()
-    monkeypatch.setenv('MOGDE_DATA', str(tmp_path / 'empty'))
-    with pytest.raises(SystemExit) as exc:
-        oracle.main(['--json'])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
-    assert '--label-dir: not given' in err and 'kitti_labels: not found' in err
+    done = _run_tool(tmp_path / 'empty')
+    assert done.returncode == 2
+    assert '--label-dir: not given' in done.stderr and 'kitti_labels: not found' in done.stderr
 
 
 def test_bad_label_file_names_the_file(tmp_path: Path) -> None:
     (tmp_path / '000001.txt').write_text('Car 0.0 0 0.0 1 2 3\n')
     with pytest.raises(KittiFormatError, match='000001.txt'):
-        oracle.collect(tmp_path, None, None)
+        collect(tmp_path, None, None)
     with pytest.raises(FileNotFoundError, match='not a directory'):
-        oracle.collect(tmp_path / 'missing', None, None)
+        collect(tmp_path / 'missing', None, None)
 
 
 def test_bad_member_of_an_archive_names_the_archive(tmp_path: Path) -> None:
@@ -180,4 +181,4 @@ def test_bad_member_of_an_archive_names_the_archive(tmp_path: Path) -> None:
     with tarfile.open(archive_dir / 'labels.tar.gz', 'w:gz') as tar:
         tar.add(tmp_path / 'src' / 'training', arcname='training')
     with pytest.raises(KittiFormatError, match=r'labels\.tar\.gz:training/label_2/000007\.txt'):
-        oracle.collect(archive_dir, None, None)
+        collect(archive_dir, None, None)

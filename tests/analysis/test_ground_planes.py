@@ -3,9 +3,10 @@ with known planes, and the real kitti_mini scans."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,8 +15,12 @@ from data_helpers import EMBEDDED, KITTI_MINI, requires_kitti_mini
 
 from mogde_plugin.analysis.ground_planes import (
     LidarPlaneFrame,
+    compare_planes,
     config_grid,
+    format_comparison,
+    format_loo_table,
     leave_one_out,
+    leave_one_out_report,
     load_lidar_plane_frames,
     normal_angle_deg,
     plane_difference,
@@ -129,24 +134,66 @@ def test_load_frames_needs_velodyne_and_planes(tmp_path: Path) -> None:
 
 
 @requires_kitti_mini
-def test_loo_tool_on_kitti_mini(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_loo_on_kitti_mini_and_its_tool(tmp_path: Path) -> None:
     frames = load_lidar_plane_frames(KITTI_MINI)
     assert [f.frame for f in frames] == [f'{i:06d}' for i in range(10)] + ['000217']
-    spec = importlib.util.spec_from_file_location(
-        'pose_label_loo_tool', REPO / 'tools' / 'analysis_tools' / 'pose_label_loo.py'
-    )
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
-    out = tmp_path / 'loo.json'
-    args = ['--root', str(KITTI_MINI), '--x-max', '20', '--z-max', '40', '--threshold', '0.1']
-    args += ['--robust-scale', 'none', '0.05', '--weight-range', 'none', '--out', str(out)]
-    assert tool.main(args) == 0
-    report = json.loads(out.read_text())
+    values = dict(x_max=[20.0], z_max=[40.0], threshold=[0.1])
+    values.update(robust_scale=[None, 0.05], weight_range=[None])
+    report = leave_one_out_report(frames, values)
     angles = np.array(report['angles_deg'])
     assert angles.shape == (2, 11) and report['summary']['settings'] == 2
     # every held-out row is the chosen setting's error on that frame
     for f, row in enumerate(report['rows']):
         g = report['grid'].index(row['setting'])
         assert row['angle_deg'] == angles[g, f]
-    text = capsys.readouterr().out
+    text = format_loo_table(report)
     assert text.count('| 0000') == 10 and 'held-out median' in text
+    # the command line: the same report and table
+    out = tmp_path / 'loo.json'
+    args = ['--root', str(KITTI_MINI), '--x-max', '20', '--z-max', '40', '--threshold', '0.1']
+    args += ['--robust-scale', 'none', '0.05', '--weight-range', 'none', '--out', str(out)]
+    tool = REPO / 'tools' / 'analysis_tools' / 'pose_label_loo.py'
+    done = subprocess.run(
+        [sys.executable, str(tool), *args], capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert json.loads(out.read_text()) == json.loads(json.dumps(report))
+    assert done.stdout.strip() == text
+
+
+def test_comparison_table_hand_made() -> None:
+    diff = dict(angle_deg=0.5, dheight_cm=-1.25)
+    report = dict(
+        frames=[
+            dict(
+                frame='000001',
+                n_objects=7,
+                lidar_vs_planes=diff,
+                objects_vs_planes=None,
+                objects_vs_lidar=diff,
+            ),  # fmt: skip
+        ],
+        summary=dict(
+            lidar_vs_planes=dict(frames=1, median_angle_deg=0.5, median_abs_dheight_cm=1.25),
+            objects_vs_planes=dict(frames=0, median_angle_deg=None, median_abs_dheight_cm=None),
+            objects_vs_lidar=dict(frames=1, median_angle_deg=0.5, median_abs_dheight_cm=1.25),
+        ),
+    )
+    assert format_comparison(report).splitlines() == [
+        '| frame  | objects | lidar vs planes: deg | dh cm | objects vs planes: deg | dh cm '
+        '| objects vs lidar: deg | dh cm |',
+        '|---|---|---|---|---|---|---|---|',
+        '| 000001 |       7 |    0.50  |   -1.2  |     -    |    -    |    0.50  |   -1.2  |',
+        '| median (abs dh) | |    0.50  |    1.2  |     -    |    -    |    0.50  |    1.2  |',
+        'frames per pair: lidar vs planes: 1, objects vs planes: 0, objects vs lidar: 1',
+    ]
+
+
+def test_compare_tool_needs_velodyne_and_planes() -> None:
+    tool = REPO / 'tools' / 'analysis_tools' / 'compare_ground_planes.py'
+    done = subprocess.run(
+        [sys.executable, str(tool), '--root', str(EMBEDDED)], capture_output=True, text=True
+    )
+    assert done.returncode == 1 and 'has both velodyne/ and planes/' in done.stderr
+    with pytest.raises(FileNotFoundError, match='has both velodyne/ and planes/'):
+        compare_planes(EMBEDDED)

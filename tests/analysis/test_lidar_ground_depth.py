@@ -1,13 +1,24 @@
-"""Ground-depth helpers: hand-worked depths and medians, and a synthetic flat-ground scan."""
+"""Ground-depth helpers: hand-worked depths, medians and tables, a synthetic flat-ground scan,
+and the command line's refusal of frames without LiDAR."""
 
 from __future__ import annotations
+
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 from data_helpers import EMBEDDED
 
-from mogde_plugin.analysis.lidar_ground_depth import bin_table, ground_points, plane_depth
+from mogde_plugin.analysis.lidar_ground_depth import (
+    bin_table,
+    depth_report,
+    format_depth_report,
+    ground_points,
+    plane_depth,
+)
 from mogde_plugin.datasets.kitti_io import read_calib_file
+from mogde_plugin.utils.data_paths import repo_root
 
 
 def test_plane_depth_nominal_by_hand() -> None:
@@ -49,3 +60,41 @@ def test_ground_points_of_a_flat_scan() -> None:
     want = (z <= 60) & (np.abs(x) <= 20) & (u >= 0) & (u <= 1241) & (v >= 0) & (v <= 374)
     np.testing.assert_allclose(np.sort(depth), np.sort(z[want]), atol=1e-4)
     np.testing.assert_allclose(np.sort(uv[:, 0]), np.sort(u[want]), atol=1e-2)
+
+
+def test_report_tables_hand_made() -> None:
+    row = dict(bin='0-10', points=5, frames=2, nominal=0.1234, lidar=0.01, objects=None, planes=0.5)
+    report = dict(
+        frames=['000001', '000002'],
+        bins=[row],
+        bins_objects_frames=[dict(row, frames=1)],
+        sources={
+            '000001': dict(objects='objects', planes='planes'),
+            '000002': dict(objects='nominal', planes='nominal'),
+        },
+    )
+    assert format_depth_report(report).splitlines() == [
+        'Median relative ground-depth error at LiDAR ground pixels, all 2 frames with LiDAR:',
+        '| depth (m) | ground points | frames | nominal | lidar (in-sample) | objects | planes |',
+        '|---|---|---|---|---|---|---|',
+        '| 0-10 | 5 | 2 | 0.123 | 0.010 | - | 0.500 |',
+        "objects column is the nominal pose on 1 frames (< 3 objects): ['000002']",
+        "planes column is the nominal pose on (no planes file): ['000002']",
+        '',
+        'Median relative ground-depth error at LiDAR ground pixels, the 1 frames with an '
+        'objects plane:',
+        '| depth (m) | ground points | frames | nominal | lidar (in-sample) | objects | planes |',
+        '|---|---|---|---|---|---|---|',
+        '| 0-10 | 5 | 1 | 0.123 | 0.010 | - | 0.500 |',
+    ]
+
+
+def test_tool_needs_velodyne_scans() -> None:
+    tool = repo_root() / 'tools' / 'analysis_tools' / 'lidar_ground_depth.py'
+    done = subprocess.run(
+        [sys.executable, str(tool), '--root', str(EMBEDDED)], capture_output=True, text=True
+    )
+    assert done.returncode == 1
+    assert f'no velodyne scans under {EMBEDDED / "training"}' in done.stderr
+    with pytest.raises(FileNotFoundError, match='no velodyne scans'):
+        depth_report(EMBEDDED)

@@ -1,4 +1,5 @@
-"""The overfit figures (``mogde_plugin.analysis.overfit``) and the overfit tool
+"""The overfit figures (``mogde_plugin.analysis.overfit``), the overfit run
+(``mogde_plugin.analysis.overfit_run``) and its command line
 (``tools/analysis_tools/overfit_kitti_mini.py``).
 
 References are independent of the code under test: boxes worked out by hand, brute force over
@@ -10,9 +11,10 @@ truth (docs/evaluation.md).
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -29,29 +31,27 @@ from mogde_plugin.analysis.overfit import (
     match_cars,
     pose_error_summary,
 )
+from mogde_plugin.analysis.overfit_run import (
+    PREFERRED_FRAMES,
+    OverfitSettings,
+    build_config,
+    default_frames,
+    make_data_root,
+    run_settings,
+)
+from mogde_plugin.analysis.records import MACHINE_KEYS
 from mogde_plugin.evaluation import read_kitti_label_file
 from mogde_plugin.utils.data_paths import repo_root
 
 REPO = repo_root()
 TOOL = REPO / 'tools' / 'analysis_tools' / 'overfit_kitti_mini.py'
-MOGDE_OVERFIT = (
-    REPO
-    / 'projects'
-    / 'SMOKE'
-    / 'configs'
-    / 'mogde-smoke_dla34_dlaneck-nodcn_gn-all_1xb2-1000i_kitti-mini-overfit.py'
+MOGDE_MINI = (
+    REPO / 'projects/SMOKE/configs/mogde-smoke_dla34_dlaneck-nodcn_gn-all_1xb2-2e_kitti-mini-cpu.py'
 )
 #: Official KITTI devkit (cpp/evaluate_object.cpp, 41 points) on the 34 kitti_mini label files
 #: fed back as predictions: Car AP40, identical in 2D, BEV and 3D (docs/evaluation.md).
 DEVKIT_KITTI_MINI_CAR_AP40 = {'easy': 65.0, 'moderate': 100.0, 'hard': 100.0}
 DIFFS = ('easy', 'moderate', 'hard')
-
-
-def load_tool():
-    spec = importlib.util.spec_from_file_location('overfit_kitti_mini', TOOL)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 # ------------------------------------------------------------------------------ references
@@ -379,41 +379,76 @@ def test_format_report_table():
         format_report_table(ceiling, runs, iou='0.7')
 
 
-# ------------------------------------------------------------------------------ the tool
+# ------------------------------------------------------------------------------ the run
 def test_default_frames():
-    tool = load_tool()
     # the embedded root lacks 000010 and 000025: its own six frames
     embedded = ['000008', '000021', '000032', '000036', '000038', '000107']
-    assert tool.default_frames(EMBEDDED) == embedded
+    assert default_frames(EMBEDDED) == embedded
     if KITTI_MINI is not None:
-        assert tool.default_frames(KITTI_MINI) == list(tool.PREFERRED_FRAMES)
+        assert default_frames(KITTI_MINI) == list(PREFERRED_FRAMES)
 
 
-def test_tool_rejects_bad_arguments(tmp_path: Path):
-    tool = load_tool()
-    with pytest.raises(SystemExit):
-        tool.parse_args(['--out', str(tmp_path / 'report.txt')])
-    with pytest.raises(SystemExit):
-        tool.parse_args(['--configs', str(tmp_path / 'missing.py')])
+@pytest.mark.parametrize('iters, milestone', [(None, 800), (300, 240)])
+def test_build_config_is_the_overfit_run(tmp_path: Path, iters, milestone):
+    """docs/overfit.md's run of the kitti-mini config: 1000 iterations (or ``iters``), Adam
+    1e-3 after a 50-iteration linear warm-up, x0.1 for the last fifth, batch 2 at 320x96, no
+    augmentation, every loader and evaluator on the frames' train infos, no checkpoint."""
+    cfg = build_config(MOGDE_MINI, tmp_path / 'data', tmp_path / 'w' / '0_x', iters, None, None, 7)
+    n = 1000 if iters is None else iters
+    assert run_settings(cfg) == dict(
+        iters=n,
+        batch_size=2,
+        img_scale=[320, 96],
+        lr=1e-3,
+        param_scheduler=[
+            dict(type='LinearLR', start_factor=0.1, by_epoch=False, begin=0, end=50),
+            dict(
+                type='MultiStepLR',
+                by_epoch=False,
+                begin=0,
+                end=n,
+                milestones=[milestone],
+                gamma=0.1,
+            ),  # fmt: skip
+        ],
+        seed=7,
+    )
+    steps = [p['type'] for p in cfg.train_dataloader.dataset.pipeline]
+    assert not {'RandomCameraPose', 'RandomShiftScale', 'MoGDERandomFlip3D'} & set(steps)
+    for key in ('train_dataloader', 'val_dataloader', 'test_dataloader'):
+        assert cfg[key].dataset.data_root == str(tmp_path / 'data') + '/'
+        assert cfg[key].dataset.ann_file == 'kitti_infos_train.pkl' and cfg[key].num_workers == 0
+    assert cfg.val_evaluator.ann_file == str(tmp_path / 'data' / 'kitti_infos_train.pkl')
+    assert cfg.default_hooks.checkpoint is None and cfg.optim_wrapper.optimizer.type == 'Adam'
+    small = build_config(MOGDE_MINI, tmp_path / 'd', tmp_path / 'w' / '1_x', 2, (128, 64), 5e-4, 0)
+    assert run_settings(small)['img_scale'] == [128, 64] and run_settings(small)['lr'] == 5e-4
+
+
+def test_run_rejects_bad_settings(tmp_path: Path):
+    with pytest.raises(ValueError, match='report.txt'):
+        OverfitSettings(out=(tmp_path / 'report.txt',))
+    with pytest.raises(ValueError, match='missing.py does not exist'):
+        OverfitSettings(configs=(tmp_path / 'missing.py',))
     with pytest.raises(FileNotFoundError, match='000010'):
-        tool.make_data_root(['000010'], EMBEDDED, tmp_path / 'data')
+        make_data_root(['000010'], EMBEDDED, tmp_path / 'data')
     with pytest.raises(ValueError, match='six digits'):
-        tool.make_data_root(['38'], EMBEDDED, tmp_path / 'data')
+        make_data_root(['38'], EMBEDDED, tmp_path / 'data')
 
 
-def test_tool_main_end_to_end(tmp_path: Path):
+def test_tool_end_to_end(tmp_path: Path):
     """2 iterations of SMOKE + MoGDE on embedded frame 000038 at 128x64 (about 20 s).
 
     Frame 000038 by hand: 11 Cars; easy (> 40 px, occlusion 0, truncation <= 0.15) 3,
     moderate (> 25 px, occlusion <= 1) 3 more, hard (occlusion 2) 1 more, 4 below 25 px. The
     ceiling is (N - 1) / 40: 5.00 / 12.50 / 15.00.
     """
-    tool = load_tool()
     out_json, out_md = tmp_path / 'report.json', tmp_path / 'report.md'
-    status = tool.main(
+    done = subprocess.run(
         [
+            sys.executable,
+            str(TOOL),
             '--configs',
-            str(MOGDE_OVERFIT),
+            str(MOGDE_MINI),
             '--root',
             str(EMBEDDED),
             '--frames',
@@ -429,9 +464,12 @@ def test_tool_main_end_to_end(tmp_path: Path):
             str(out_json),
             '--out',
             str(out_md),
-        ]
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
-    assert status == 0
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     report = json.loads(out_json.read_text())
     assert report['frames'] == ['000038']
     ceiling = [report['ceiling'][f'3D_AP40_{d}_strict'] for d in DIFFS]
@@ -443,7 +481,8 @@ def test_tool_main_end_to_end(tmp_path: Path):
         2,
         [128, 64],
     )
-    assert run['config'] == str(MOGDE_OVERFIT.relative_to(REPO))
+    assert run['config'] == str(MOGDE_MINI.relative_to(REPO))
+    assert tuple(report['machine']) == MACHINE_KEYS
     for stage in ('before', 'after'):
         assert run[stage]['depth']['num_gt_cars'] == 11
         assert run[stage]['pose']['num_images'] == 1 and run[stage]['pose']['num_predicted'] == 1

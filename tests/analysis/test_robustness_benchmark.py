@@ -68,10 +68,10 @@ def test_comparison_labels_of_the_project_configs(project: str) -> None:
     """The four configs of every project get the label their file name promises."""
     stem = BASELINES[project]
     expected = {
-        f'{stem}_no-pose-aug': 'baseline (no pose aug)',
-        stem: 'baseline + pose aug',
-        f'mogde-{stem}': 'MoGDE',
-        f'mogde-{stem}_no-pose-aug': 'MoGDE (no pose aug)',
+        stem: 'baseline (no pose aug)',
+        f'{stem}_pose-aug': 'baseline + pose aug',
+        f'mogde-{stem}_pose-aug': 'MoGDE',
+        f'mogde-{stem}': 'MoGDE (no pose aug)',
     }
     assert sorted(expected.values()) == sorted(COMPARISON_LABELS.values())
     for name, label in expected.items():
@@ -194,8 +194,8 @@ def test_markdown_report() -> None:
 
 def test_configs_exist_for_every_project() -> None:
     for project, stem in BASELINES.items():
-        for name in (stem, f'{stem}_no-pose-aug', f'mogde-{stem}', f'mogde-{stem}_no-pose-aug'):
+        for name in (stem, f'{stem}_pose-aug', f'mogde-{stem}', f'mogde-{stem}_pose-aug'):
             assert (PROJECTS / project / 'configs' / f'{name}.py').is_file(), name
     assert sorted(p.name for p in PROJECTS.iterdir() if (p / 'configs').is_dir()) == sorted(
         BASELINES
-    ), 'a project without its no-pose-aug configs'
+    ), 'a project without its pose-aug configs'

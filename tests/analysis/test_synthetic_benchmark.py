@@ -1,5 +1,6 @@
 """The synthetic-KITTI benchmark's figures, tables and settings checks
-(mogde_plugin.analysis.synthetic_benchmark), its configs and the tool's argument errors.
+(mogde_plugin.analysis.synthetic_benchmark), its configs, its run's settings, folders and
+configs (mogde_plugin.analysis.synthetic_run) and the command line's errors.
 
 Metric dicts are written by hand in the key layout of ``MoGDEDistanceKittiMetric``'s docstring
 (with the ``Kitti metric/`` prefix ``Runner.test()`` adds), with decoy keys beside the figures
@@ -8,15 +9,18 @@ the report must pick; every expected value is worked out by hand.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 from data_helpers import EMBEDDED
 from mmengine.config import Config
 
+from mogde_plugin.analysis import synthetic_run as run
+from mogde_plugin.analysis.config_variants import set_max_iters
 from mogde_plugin.analysis.synthetic_benchmark import (
     benchmark_report,
     benchmark_row,
@@ -26,9 +30,9 @@ from mogde_plugin.analysis.synthetic_benchmark import (
     metric_value,
     report_json,
     report_markdown,
-    set_max_iters,
     synthetic_meta_mismatches,
 )
+from mogde_plugin.analysis.synthetic_workers import reusable_checkpoint
 from mogde_plugin.utils.data_paths import repo_root
 
 REPO = repo_root()
@@ -277,14 +281,13 @@ def test_json_has_no_nan() -> None:
 
 
 def test_set_max_iters_moves_the_schedule() -> None:
-    cfg = Config.fromfile(str(BASE))
-    set_max_iters(cfg, 1000)
+    cfg = set_max_iters(Config.fromfile(str(BASE)), 1000)
     assert cfg.train_cfg.max_iters == 1000 and cfg.train_cfg.val_interval == 1000
     warmup, drop = cfg.param_scheduler
     assert warmup.end == 50  # the warm-up keeps its length
     assert drop.milestones == [800] and drop.end == 1000  # 4/5 of the run, as in the config
     assert cfg.default_hooks.checkpoint.interval == 1000
-    set_max_iters(cfg, 4)
+    cfg = set_max_iters(cfg, 4)
     assert cfg.param_scheduler[1].milestones == [3] and cfg.param_scheduler[1].end == 4  # 3.2
     assert cfg.default_hooks.checkpoint.interval == 4
     with pytest.raises(ValueError, match='>= 1'):
@@ -384,62 +387,59 @@ def test_synthetic_models_build(pair) -> None:
     assert type(base).__name__ == 'SMOKEMono3D' and type(mogde).__name__ == 'MoGDEMono3D'
 
 
-# --------------------------------------------------------------------------- the tool
+# --------------------------------------------------------------------------- the run
 
 
-@pytest.fixture(scope='module')
-def tool():
-    spec = importlib.util.spec_from_file_location('synthetic_benchmark_tool', TOOL)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_tool_refuses_configs_that_are_not_a_pair(tool, tmp_path: Path, capsys) -> None:
-    code = tool.main(['--work-dir', str(tmp_path), '--configs', str(BASE), str(BASE)])
-    assert code == 2
-    err = capsys.readouterr().err
+def test_tool_refuses_configs_that_are_not_a_pair(tmp_path: Path) -> None:
+    done = subprocess.run(
+        [sys.executable, str(TOOL), '--work-dir', str(tmp_path), '--configs', str(BASE), str(BASE)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 2
+    err = done.stderr
     assert 'are not a baseline and its +MoGDE twin' in err and 'not a MoGDE detector' in err
     assert not (tmp_path / 'data').exists()
 
 
-def test_tool_refuses_a_missing_label_dir(tool, tmp_path: Path, capsys) -> None:
+def test_run_refuses_a_missing_label_dir(tmp_path: Path) -> None:
     missing = tmp_path / 'no_labels'
-    assert tool.main(['--work-dir', str(tmp_path), '--label-dir', str(missing)]) == 2
-    assert f'--label-dir {missing} does not exist' in capsys.readouterr().err
+    with pytest.raises(FileNotFoundError) as err:
+        run.run_benchmark(run.BenchmarkSettings(work_dir=tmp_path, label_dir=missing))
+    assert f'--label-dir {missing} does not exist' in str(err.value)
     empty = tmp_path / 'empty_labels'
     empty.mkdir()
-    assert tool.main(['--work-dir', str(tmp_path), '--label-dir', str(empty)]) == 2
-    err = capsys.readouterr().err
-    assert 'KITTI label files' in err and str(empty) in err
+    with pytest.raises(FileNotFoundError) as err:
+        run.run_benchmark(run.BenchmarkSettings(work_dir=tmp_path, label_dir=empty))
+    assert 'KITTI label files' in str(err.value) and str(empty) in str(err.value)
 
 
-def test_tool_rejects_bad_numbers(tool) -> None:
-    for bad in (['--num-train', '0'], ['--iters', '0'], ['--sigmas', '-1'], ['--jobs', '0']):
-        with pytest.raises(SystemExit) as exc:
-            tool.parse_args(bad)
-        assert exc.value.code == 2
-    assert tool.parse_args(['--sigmas', '2', '1']).sigmas == [0.0, 1.0, 2.0]
+def test_settings_reject_bad_numbers() -> None:
+    for bad in (dict(num_train=0), dict(iters=0), dict(sigmas=(-1.0,)), dict(jobs=0)):
+        with pytest.raises(ValueError, match='must be'):
+            run.BenchmarkSettings(work_dir=Path('w'), **bad)
+    assert run.BenchmarkSettings(work_dir=Path('w'), sigmas=(2, 1)).sigmas == (0.0, 1.0, 2.0)
 
 
-def test_tool_reuses_a_matching_folder_and_regenerates_another(tool, tmp_path: Path) -> None:
+def test_run_reuses_a_matching_folder_and_regenerates_another(tmp_path: Path) -> None:
     folder = tmp_path / 'val_sigma2'
     asked = dict(
         num=2, first=4, val_fraction=1.0, pose_sigma=2.0, seed=0, size=(64, 32),
         label_dir=EMBEDDED / 'training' / 'label_2', workers=1,
     )  # fmt: skip
-    first = tool.prepare_folder(folder, 'val', **asked)
+    first = run.prepare_folder(folder, 'val', **asked)
     assert not first['reused'] and first['generate_s'] > 0
     assert (folder / 'kitti_infos_val.pkl').is_file()
     assert (folder / 'ImageSets' / 'val.txt').read_text() == '000004\n000005\n'
     label = (folder / 'training' / 'label_2' / '000004.txt').read_text()
-    again = tool.prepare_folder(folder, 'val', **asked)
+    again = run.prepare_folder(folder, 'val', **asked)
     assert again['reused'] and again['generate_s'] == 0.0 and again['convert_s'] == 0.0
     (folder / 'kitti_infos_val.pkl').unlink()  # converted again, not regenerated
-    converted = tool.prepare_folder(folder, 'val', **asked)
+    converted = run.prepare_folder(folder, 'val', **asked)
     assert converted['reused'] and converted['convert_s'] > 0
     (folder / 'training' / 'image_2' / 'stale.png').write_bytes(b'')
-    other = tool.prepare_folder(folder, 'val', **dict(asked, pose_sigma=0.0))
+    other = run.prepare_folder(folder, 'val', **dict(asked, pose_sigma=0.0))
     assert not other['reused'] and not (folder / 'training' / 'image_2' / 'stale.png').exists()
     meta = json.loads((folder / 'synthetic_meta.json').read_text())
     assert meta['config']['pose_sigma'] == 0.0
@@ -449,29 +449,29 @@ def test_tool_reuses_a_matching_folder_and_regenerates_another(tool, tmp_path: P
     foreign.mkdir()
     (foreign / 'notes.txt').write_text('keep me')
     with pytest.raises(FileExistsError, match='not a synthetic folder'):
-        tool.prepare_folder(foreign, 'val', **asked)
+        run.prepare_folder(foreign, 'val', **asked)
     assert (foreign / 'notes.txt').read_text() == 'keep me'
 
 
-def test_tool_reuses_only_the_final_checkpoint_of_the_same_training(tool, tmp_path: Path) -> None:
-    run = tmp_path / 'run'
-    run.mkdir()
+def test_run_reuses_only_the_final_checkpoint_of_the_same_training(tmp_path: Path) -> None:
+    run_dir = tmp_path / 'run'
+    run_dir.mkdir()
     text = "model = dict(type='X')\n"
-    assert tool.reusable_checkpoint(run, text, 4) is None  # nothing trained yet
-    (run / 'train_config.py').write_text(text)
-    (run / 'iter_4.pth').write_bytes(b'weights')
-    (run / 'last_checkpoint').write_text(str(run / 'iter_4.pth'))
-    assert tool.reusable_checkpoint(run, text, 4) == run / 'iter_4.pth'
-    assert tool.reusable_checkpoint(run, text + '# other\n', 4) is None  # another config
-    assert tool.reusable_checkpoint(run, text, 8) is None  # not the final iteration
-    (run / 'last_checkpoint').write_text(str(run / 'gone.pth'))
-    assert tool.reusable_checkpoint(run, text, 4) is None  # names a missing file
+    assert reusable_checkpoint(run_dir, text, 4) is None  # nothing trained yet
+    (run_dir / 'train_config.py').write_text(text)
+    (run_dir / 'iter_4.pth').write_bytes(b'weights')
+    (run_dir / 'last_checkpoint').write_text(str(run_dir / 'iter_4.pth'))
+    assert reusable_checkpoint(run_dir, text, 4) == run_dir / 'iter_4.pth'
+    assert reusable_checkpoint(run_dir, text + '# other\n', 4) is None  # another config
+    assert reusable_checkpoint(run_dir, text, 8) is None  # not the final iteration
+    (run_dir / 'last_checkpoint').write_text(str(run_dir / 'gone.pth'))
+    assert reusable_checkpoint(run_dir, text, 4) is None  # names a missing file
 
 
-def test_tool_pose_variant_switches_only_the_gde_pose(tool, tmp_path: Path) -> None:
-    plain = tool.test_config(MOGDE, tmp_path / 'a', tmp_path, 0)
-    for source in tool.POSE_VARIANTS:
-        cfg = tool.test_config(MOGDE, tmp_path / 'a', tmp_path, 0, source)
+def test_run_pose_variant_switches_only_the_gde_pose(tmp_path: Path) -> None:
+    plain = run.test_config(MOGDE, tmp_path / 'a', tmp_path, 0)
+    for source in run.POSE_VARIANTS:
+        cfg = run.test_config(MOGDE, tmp_path / 'a', tmp_path, 0, source)
         assert cfg.model.gde.pose_source == source != plain.model.gde.pose_source
         cfg.model.gde.pose_source = plain.model.gde.pose_source
         assert cfg.model == plain.model

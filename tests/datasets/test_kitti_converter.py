@@ -5,9 +5,9 @@ pipeline, KittiMetric, and broken copies of the files."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 import math
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 from typing import Any, Dict
@@ -251,6 +251,12 @@ def test_equals_mmdet3d_own_converter(tmp_path: Path, converted: Dict[str, Any])
     assert mine['metainfo']['categories'] == ref['metainfo']['categories']
     (got,), (want,) = mine['data_list'], ref['data_list']
     assert got.pop('ground_pose')['source'] == 'lidar'
+    # the three per-object label fields this converter adds on purpose (GUPNet's object filter)
+    added = ('truncated', 'occluded', 'annotated_bbox')
+    for instance in got['cam_instances']['CAM2']:
+        assert all(key in instance for key in added)
+        for key in added:
+            instance.pop(key)
     assert _normalise(got) == _normalise(want)
 
 
@@ -281,7 +287,7 @@ def test_ground_pose_sources_and_consistency(converted: Dict[str, Any]) -> None:
     np.testing.assert_allclose(plane[:3], normal, atol=1e-9)
     assert plane[3] == pytest.approx(-normal @ bottoms.mean(0), abs=1e-9)
     # lidar: agrees with the third-party planes file of 000217 within the goal of the median
-    # (0.5 deg, 5 cm); over all 11 frames see docs/pose_labels.md
+    # (0.5 deg, 5 cm); over all 11 frames see docs/reports/pose_labels.md
     ref = np.loadtxt(MINI / 'training' / 'planes' / '000217.txt', skiprows=3)
     ref = ref / np.linalg.norm(ref[:3])
     got = np.array(frames['000217']['ground_pose']['plane'])
@@ -316,7 +322,7 @@ def test_corrupted_label_names_file_and_line(tmp_path: Path) -> None:
     assert "'abc' is not a number" in str(exc.value)
 
 
-def test_missing_image_and_cli_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_missing_image_and_cli_error(tmp_path: Path) -> None:
     root = _broken_root(tmp_path)
     image = root / 'training' / 'image_2' / '000021.png'
     image.unlink()
@@ -324,11 +330,12 @@ def test_missing_image_and_cli_error(tmp_path: Path, capsys: pytest.CaptureFixtu
         create_kitti_infos(root, tmp_path / 'out', progress=False)
     assert str(image) in str(exc.value) and 'image not found' in str(exc.value)
     tool = REPO / 'tools' / 'dataset_converters' / 'create_kitti_infos.py'
-    spec = importlib.util.spec_from_file_location('create_kitti_infos_tool', tool)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    assert module.main(['--root', str(root), '--out-dir', str(tmp_path / 'out')]) == 1
-    assert str(image) in capsys.readouterr().err
+    args = ['--root', str(root), '--out-dir', str(tmp_path / 'out')]
+    done = subprocess.run(
+        [sys.executable, str(tool), *args], capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 1
+    assert str(image) in done.stderr
 
 
 @requires_kitti_mini

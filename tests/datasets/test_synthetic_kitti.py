@@ -27,13 +27,12 @@ from mogde_plugin.datasets.kitti_io import (
     read_label_file,
     read_plane_file,
 )
-from mogde_plugin.datasets.synthetic_kitti import (
+from mogde_plugin.datasets.synthetic_kitti import kitti_label_line, write_synthetic_kitti
+from mogde_plugin.datasets.synthetic_render import render_frame
+from mogde_plugin.datasets.synthetic_scene import (
     SyntheticKittiConfig,
     clip_polygon,
-    kitti_label_line,
-    render_frame,
     scaled_projection,
-    write_synthetic_kitti,
 )
 from mogde_plugin.geometry.pose import plane_to_pose
 

@@ -755,18 +755,6 @@ def test_camera_pose_determinism_and_distribution(dataset):
     assert t.draw(f'/elsewhere/{FRAMES[2]}.png')[1:] == a['cam_pose_delta']
 
 
-def test_rotate_camera_boxes_inverse():
-    ref = frame_reference(FRAMES[3])
-    t = np.linalg.solve(ref['P2'][:3, :3], ref['P2'][:3, 3])
-    R = rotation_reference(dict(pitch=0.5, roll=-1.0), 2.5, -3.0)
-    there = mt.rotate_camera_boxes(ref['boxes'], R, t)
-    back = mt.rotate_camera_boxes(there, R.T, t)
-    g0 = np.stack([gravity(b) for b in ref['boxes']])
-    np.testing.assert_allclose(np.stack([gravity(b) for b in back]), g0, atol=1e-9)
-    dyaw = np.angle(np.exp(1j * (back[:, 6] - ref['boxes'][:, 6])))
-    assert np.abs(dyaw).max() < math.radians(0.2)  # second-order in the tilt
-
-
 # ----------------------------------------------------------------------------- chains, packing
 def test_smoke_chain(dataset):
     """flip -> camera pose -> shift/scale -> AffineResize, against the composed pixel maps."""

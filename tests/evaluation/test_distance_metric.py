@@ -25,7 +25,7 @@ from PIL import Image
 
 import mogde_plugin  # noqa: F401  (registers the metrics)
 from mogde_plugin.evaluation import kitti_eval, read_kitti_label_file
-from mogde_plugin.evaluation.distance_metric import (
+from mogde_plugin.evaluation.distance_eval import (
     check_distance_bins,
     depth_errors_by_bin,
     distance_binned_kitti_eval,

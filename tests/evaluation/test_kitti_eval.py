@@ -3,7 +3,6 @@ and MoGDEKittiMetric through mmengine (evaluation and KITTI result files)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import pickle
@@ -25,23 +24,18 @@ from mmengine.evaluator import Evaluator
 from mmengine.structures import InstanceData
 
 import mogde_plugin  # noqa: F401  (registers MoGDEKittiMetric)
-from mogde_plugin.analysis.check_eval import labels_as_predictions
+from mogde_plugin.analysis.check_eval import evaluate, labels_as_predictions, load_labels
 from mogde_plugin.evaluation import kitti_eval, read_kitti_label_file
 
-REPO = Path(__file__).resolve().parents[2]
 DIFFS = ('easy', 'moderate', 'hard')
 
 
-def load_check_eval():
-    spec = importlib.util.spec_from_file_location(
-        'check_eval', REPO / 'tools' / 'analysis_tools' / 'check_eval.py'
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-check_eval = load_check_eval()
+def labels_scored(
+    root: str | None = None, split: str = 'trainval', label_dir: str | None = None
+) -> dict:
+    """The labels of a KITTI root or label folder fed back as predictions and scored."""
+    _, gt = load_labels(root, split, label_dir, None)
+    return evaluate(gt, labels_as_predictions(gt))
 
 
 # --------------------------------------------------------------------------- hand-worked AP
@@ -198,7 +192,7 @@ def test_label_reader(tmp_path: Path):
     with pytest.raises(ValueError, match=r'000007\.txt:1: could not convert'):
         read_kitti_label_file(bad)
     with pytest.raises(ValueError, match=r'000007\.txt:1: could not convert'):
-        check_eval.main(['--label-dir', str(tmp_path)])
+        labels_scored(label_dir=str(tmp_path))
 
 
 #: Official KITTI devkit (cpp/evaluate_object.cpp, 41 points) on the 34 kitti_mini label files
@@ -212,33 +206,31 @@ DEVKIT_KITTI_MINI = {
 
 
 @requires_kitti_mini
-def test_kitti_mini_ground_truth_equals_devkit(capsys):
-    check_eval.main(['--root', str(KITTI_MINI), '--split', 'trainval', '--json'])
-    result = json.loads(capsys.readouterr().out)
+def test_kitti_mini_ground_truth_equals_devkit():
+    result = labels_scored(str(KITTI_MINI), 'trainval')
     for cls, figures in DEVKIT_KITTI_MINI.items():
         for kind in ('2D', 'BEV', '3D'):
             got = [result[f'{cls}_{kind}_AP40_{d}'] for d in DIFFS]
             assert got == pytest.approx(list(figures), abs=0.01), (cls, kind)
 
 
-def test_label_sources_agree(tmp_path: Path, capsys, monkeypatch):
+def test_label_sources_agree(tmp_path: Path, monkeypatch):
     """The same labels from a KITTI root, from a .tar.gz of label files only (the layout of
     shared/kitti_labels) and, with no --root / --label-dir, from the resolver's root."""
     ids = (KITTI_ROOT / 'ImageSets' / 'val.txt').read_text().split()
     with tarfile.open(tmp_path / 'labels.tar.gz', 'w:gz') as tar:
         for i in ids:
             tar.add(KITTI_ROOT / 'training' / 'label_2' / f'{i}.txt', f'training/label_2/{i}.txt')
-    from_tar = check_eval.main(['--label-dir', str(tmp_path), '--json'])
-    from_root = check_eval.main(['--root', str(KITTI_ROOT), '--split', 'val', '--json'])
+    from_tar = labels_scored(label_dir=str(tmp_path))
+    from_root = labels_scored(str(KITTI_ROOT), 'val')
     assert from_tar == from_root
     # the embedded frames when MOGDE_DATA holds no kitti_mini
     (tmp_path / 'empty').mkdir()
     monkeypatch.setenv('MOGDE_DATA', str(tmp_path / 'empty'))
-    default = check_eval.main(['--split', 'val', '--json'])
-    assert default == check_eval.main(['--root', str(EMBEDDED), '--split', 'val', '--json'])
-    capsys.readouterr()
-    with pytest.raises(SystemExit, match='at most one'):
-        check_eval.main(['--root', str(EMBEDDED), '--label-dir', str(tmp_path)])
+    default = labels_scored(split='val')
+    assert default == labels_scored(str(EMBEDDED), 'val')
+    with pytest.raises(ValueError, match='at most one'):
+        labels_scored(str(EMBEDDED), label_dir=str(tmp_path))
 
 
 # ------------------------------------------------------------- mmdet3d's own kitti_eval
@@ -255,7 +247,7 @@ MMDET3D_SCRIPT = textwrap.dedent(
 
 def test_noisy_predictions_agree_with_mmdet3d_cudasim(tmp_path: Path):
     """Away from the identical-box corner case mmdet3d's CUDA kernel (simulated) is right."""
-    _, gt = check_eval.load_labels(str(KITTI_ROOT), 'trainval', None, None)
+    _, gt = load_labels(str(KITTI_ROOT), 'trainval', None, None)
     gt = gt[:10]  # the CUDA simulator runs the kernel in Python: keep it small
     dt = labels_as_predictions(gt, 0, 0.1, 0.05, 0.05, 2.0)
     with open(tmp_path / 'annos.pkl', 'wb') as f:

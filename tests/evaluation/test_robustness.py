@@ -1,20 +1,22 @@
 """Pose-robustness benchmark (paper Table 3): MoGDEKittiMetric undoing a test-time camera
-rotation, the robustness and no-pose-aug configs, the same perturbation for every model, and
-tools/analysis_tools/robustness_eval.py's plan of runs.
+rotation, the robustness and pose-aug configs, the same perturbation for every model, and
+the benchmark's plan of runs (mogde_plugin.analysis.robustness_run, the body of
+tools/analysis_tools/robustness_eval.py).
 
 References are independent of the code under test: the official KITTI devkit's AP40 of the
-kitti_mini ground truth fed back as predictions (DESIGN.md section 6), a camera rotation and
+kitti_mini ground truth fed back as predictions (docs/reports/stack.md), a camera rotation and
 its pixel motion written out here from docs/conventions.md, a closed-form bound on what the
 dropped box tilt can change, the seeded draw as docs/robustness.md documents it, and the
-parent configs the robustness and no-pose-aug configs inherit.
+parent configs the robustness and pose-aug configs inherit.
 """
 
 from __future__ import annotations
 
 import copy
-import importlib.util
 import math
 import os
+import subprocess
+import sys
 import zlib
 from pathlib import Path
 from typing import Dict, List
@@ -32,22 +34,24 @@ from mmengine.evaluator import Evaluator
 from mmengine.structures import InstanceData
 
 import mogde_plugin  # noqa: F401  (registers the transforms and MoGDEKittiMetric)
-from mogde_plugin.analysis.robustness import perturbed_config, perturbed_test_pipeline
+from mogde_plugin.analysis import robustness_run
+from mogde_plugin.analysis.config_variants import perturbed_config, perturbed_pose_variant
+from mogde_plugin.analysis.robustness import perturbed_test_pipeline
 from mogde_plugin.datasets.kitti_converter import create_kitti_infos
-from mogde_plugin.evaluation.kitti_metric import MoGDEKittiMetric, undo_camera_rotation
+from mogde_plugin.evaluation.kitti_metric import MoGDEKittiMetric
+from mogde_plugin.structures.boxes import undo_camera_rotation
 
 register_all_modules(init_default_scope=True)
 
 REPO = Path(__file__).resolve().parents[2]
 SMOKE_CONFIGS = REPO / 'projects' / 'SMOKE' / 'configs'
-ROBUSTNESS = SMOKE_CONFIGS / 'robustness'
 CLASSES = ['Pedestrian', 'Cyclist', 'Car']
 DIFFS = ('easy', 'moderate', 'hard')
 SIGMA = 3.0
 SEED = 0
 
 #: Official KITTI devkit (cpp/evaluate_object.cpp, 41 points) on the 34 kitti_mini label files
-#: fed back as predictions: Car AP40 in 2D, BEV and 3D (DESIGN.md section 6).
+#: fed back as predictions: Car AP40 in 2D, BEV and 3D (docs/reports/stack.md).
 DEVKIT_CAR_AP40 = {'easy': 65.0, 'moderate': 100.0, 'hard': 100.0}
 
 LOAD_GT = [
@@ -63,18 +67,6 @@ LOAD_GT = [
     dict(type='LoadGroundPose'),
 ]
 PACK_GT = dict(type='MoGDEPack3DDetInputs', keys=['img', 'gt_bboxes_3d', 'gt_labels_3d'])
-
-
-def load_tool():
-    spec = importlib.util.spec_from_file_location(
-        'robustness_eval', REPO / 'tools' / 'analysis_tools' / 'robustness_eval.py'
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-robustness_eval = load_tool()
 
 
 # ------------------------------------------------------------------------------ references
@@ -298,24 +290,6 @@ def test_round_trip_on_centres_is_the_identity_against_a_hand_written_rotation(g
     assert checked == len(plain) == (34 if KITTI_MINI else 6)
 
 
-def test_undo_of_2d_predictions_for_a_pure_roll():
-    """A roll by a about the optical axis (f_x = f_y) turns the image by a about the principal
-    point; a 2D box centred there with half sizes (w, h) maps back to the enclosing box of the
-    box turned by -a: half sizes (w cos a + h sin a, w sin a + h cos a), same centre."""
-    a = math.radians(4.0)
-    K = np.array([[700.0, 0.0, 600.0], [0.0, 700.0, 180.0], [0.0, 0.0, 1.0]])
-    w, h = 50.0, 20.0
-    sample = dict(
-        cam_rotation=rot_z(a),
-        cam2img=K,
-        pred_instances=dict(bboxes=torch.tensor([[600.0 - w, 180.0 - h, 600.0 + w, 180.0 + h]])),
-    )
-    assert undo_camera_rotation(sample)
-    half = (w * math.cos(a) + h * math.sin(a), w * math.sin(a) + h * math.cos(a))
-    expected = [600.0 - half[0], 180.0 - half[1], 600.0 + half[0], 180.0 + half[1]]
-    np.testing.assert_allclose(sample['pred_instances']['bboxes'][0].numpy(), expected, atol=1e-3)
-
-
 def test_undo_leaves_unperturbed_samples_alone_and_refuses_incomplete_metas():
     boxes = CameraInstance3DBoxes(torch.tensor([[1.0, 1.6, 20.0, 4.0, 1.5, 1.7, 0.3]]))
     K = np.array([[700.0, 0.0, 600.0], [0.0, 700.0, 180.0], [0.0, 0.0, 1.0]])
@@ -366,7 +340,7 @@ def _types(pipeline: List[dict]) -> List[str]:
 
 @pytest.fixture(scope='module')
 def parents() -> Dict[str, Config]:
-    """The unperturbed baseline and +MoGDE configs the robustness configs inherit."""
+    """The unperturbed baseline and +MoGDE configs the robustness configs derive from."""
     return {name: Config.fromfile(str(SMOKE_CONFIGS / f'{name}.py')) for name in MODELS}
 
 
@@ -381,8 +355,8 @@ def stock(tmp_path_factory) -> Config:
 @pytest.mark.parametrize('sigma', SIGMAS)
 @pytest.mark.parametrize('model', MODELS)
 def test_robustness_configs(model: str, sigma: int, parents: Dict[str, Config]):
-    cfg = Config.fromfile(str(ROBUSTNESS / f'{model}_pose-sigma{sigma}.py'))
     parent = parents[model]
+    cfg = perturbed_pose_variant(parent, sigma)
     pipeline = cfg.test_dataloader.dataset.pipeline
     types = _types(pipeline)
     i = types.index('RandomCameraPose')
@@ -453,8 +427,8 @@ def test_tool_refuses_pipelines_that_cannot_be_undone(parents: Dict[str, Config]
     with pytest.raises(ValueError, match='stock.py: test_evaluator is KittiMetric'):
         perturbed_config(stock, 1.0, 0, 'x.pth', 'w', 'e', 'stock.py')
     # sigma 0 turns a sigma-3 config into the sigma-0 one
-    large = Config.fromfile(str(ROBUSTNESS / f'{MODELS[0]}_pose-sigma3.py'))
-    none = Config.fromfile(str(ROBUSTNESS / f'{MODELS[0]}_pose-sigma0.py'))
+    large = perturbed_pose_variant(parents[MODELS[0]], 3.0)
+    none = perturbed_pose_variant(parents[MODELS[0]], 0.0)
     unperturbed = perturbed_test_pipeline(large.test_dataloader.dataset.pipeline, 0.0, 0)
     assert unperturbed == list(none.test_dataloader.dataset.pipeline)
 
@@ -475,14 +449,14 @@ def test_tool_config_for_one_sigma(parents: Dict[str, Config], tmp_path: Path):
 
 # ------------------------------------------------------- (d) the three-way comparison
 PROJECTS = REPO / 'projects'
-#: each project's baseline full config; ``<stem>_no-pose-aug`` and the mogde- twins derive
+#: each project's baseline full config; ``<stem>_pose-aug`` and the mogde- twins derive
 BASELINES = {
     'SMOKE': 'smoke_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d',
     'GUPNet': 'gupnet_dla34_dlaneck-nodcn_bn_4xb8-140e_kitti-mono3d',
     'MonoPair': 'monopair_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d',
     'M3DRPN': 'm3drpn_dla34_dlaneck-s16_gn-all_1xb2-50ki_kitti-mono3d',
 }
-#: every config key besides the training data that the no-pose-aug configs must keep
+#: every config key besides the training data that the pose-aug configs must keep
 KEPT_KEYS = (
     'model',
     'val_dataloader',
@@ -510,11 +484,11 @@ def _config(project: str, name: str) -> Config:
 
 @pytest.mark.parametrize('mogde', ('', 'mogde-'), ids=('baseline', 'mogde'))
 @pytest.mark.parametrize('project', sorted(BASELINES))
-def test_no_pose_aug_config_drops_only_random_camera_pose(project: str, mogde: str) -> None:
-    """``<stem>_no-pose-aug.py`` (and its mogde- twin) = the config it names with
-    RandomCameraPose removed from the training pipeline, exactly, and nothing else changed."""
+def test_pose_aug_config_adds_only_random_camera_pose(project: str, mogde: str) -> None:
+    """``<stem>.py`` (and its mogde- twin) = its ``<stem>_pose-aug.py`` with RandomCameraPose
+    removed from the training pipeline, exactly, and nothing else changed."""
     stem = mogde + BASELINES[project]
-    full, free = _config(project, stem), _config(project, f'{stem}_no-pose-aug')
+    full, free = _config(project, f'{stem}_pose-aug'), _config(project, stem)
     steps = list(full.train_dataloader.dataset.pipeline)
     assert [p['type'] for p in steps].count('RandomCameraPose') == 1  # there is one to drop
     expected = [p for p in steps if p['type'] != 'RandomCameraPose']
@@ -525,7 +499,7 @@ def test_no_pose_aug_config_drops_only_random_camera_pose(project: str, mogde: s
     data = {k: v for k, v in free.train_dataloader.dataset.items() if k != 'pipeline'}
     assert data == {k: v for k, v in full.train_dataloader.dataset.items() if k != 'pipeline'}
     for key in KEPT_KEYS:
-        assert free.get(key) == full.get(key), f'{stem}_no-pose-aug: {key} changed'
+        assert free.get(key) == full.get(key), f'{stem}_pose-aug: {key} changed'
 
 
 def _draw(seed: int, sigma: float, image: str) -> tuple:
@@ -558,7 +532,7 @@ def test_every_model_sees_the_same_perturbation(kitti_root: Path) -> None:
     the same deltas and camera rotation, equal to the documented seeded draw, and the same
     warped full-resolution image."""
     names = (
-        ('SMOKE', f'{BASELINES["SMOKE"]}_no-pose-aug'),
+        ('SMOKE', BASELINES['SMOKE']),
         ('M3DRPN', f'mogde-{BASELINES["M3DRPN"]}'),
         ('SMOKE', 'mogde-smoke_dla34_dlaneck-nodcn_gn-all_1xb2-2e_kitti-mini-cpu'),
     )
@@ -600,15 +574,15 @@ def test_benchmark_plan(tmp_path: Path) -> None:
         ckpts[name].write_bytes(b'')
     stem = BASELINES['SMOKE']
     configs = dict(
-        free=SMOKE_CONFIGS / f'{stem}_no-pose-aug.py',
-        aug=SMOKE_CONFIGS / f'{stem}.py',
-        mogde=SMOKE_CONFIGS / f'mogde-{stem}.py',
+        free=SMOKE_CONFIGS / f'{stem}.py',
+        aug=SMOKE_CONFIGS / f'{stem}_pose-aug.py',
+        mogde=SMOKE_CONFIGS / f'mogde-{stem}_pose-aug.py',
     )
     specs = [f'{n}={configs[n]}:{ckpts[n]}' for n in configs]
-    args = robustness_eval.parse_args(
+    args = robustness_run.parse_args(
         ['--models', *specs, '--sigmas', '2', '1', '--seed', '7', '--work-dir', str(tmp_path)]
     )
-    models, runs = robustness_eval.plan_runs(args)
+    models, runs = robustness_run.plan_runs(args)
     assert {n: m['comparison'] for n, m in models.items()} == dict(
         free='baseline (no pose aug)', aug='baseline + pose aug', mogde='MoGDE'
     )
@@ -632,11 +606,33 @@ def test_benchmark_refuses_unfair_or_missing_inputs(tmp_path: Path, capsys) -> N
         f'_base_ = [{str(base)!r}]\n'
         "test_dataloader = dict(dataset=dict(ann_file='kitti_infos_train.pkl'))\n"
     )
-    rc = robustness_eval.main(['--models', f'a={base}:{ckpt}', f'b={other}:{ckpt}'])
+    rc = robustness_run.main(['--models', f'a={base}:{ckpt}', f'b={other}:{ckpt}'])
     assert rc == 2
     assert "models 'a' and 'b' are tested on different data" in capsys.readouterr().err
     missing = tmp_path / 'missing.pth'
-    assert robustness_eval.main(['--models', f'a={base}:{missing}']) == 2
+    assert robustness_run.main(['--models', f'a={base}:{missing}']) == 2
     assert f'checkpoint {missing} does not exist' in capsys.readouterr().err
-    assert robustness_eval.main(['--models', f'a={base}:{ckpt}', f'a={base}:{ckpt}']) == 2
+    assert robustness_run.main(['--models', f'a={base}:{ckpt}', f'a={base}:{ckpt}']) == 2
     assert 'repeated: a' in capsys.readouterr().err
+
+
+def test_the_tool_is_the_command_line_of_the_benchmark(tmp_path: Path) -> None:
+    """``tools/analysis_tools/robustness_eval.py`` runs `robustness_run.main`: a missing
+    checkpoint is refused with exit status 2 and the reason on stderr, before any test loop."""
+    base = SMOKE_CONFIGS / f'{BASELINES["SMOKE"]}.py'
+    missing = tmp_path / 'missing.pth'
+    done = subprocess.run(
+        [
+            sys.executable,
+            str(REPO / 'tools' / 'analysis_tools' / 'robustness_eval.py'),
+            '--models',
+            f'a={base}:{missing}',
+            '--sigmas',
+            '1',
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 2, done.stderr
+    assert f'checkpoint {missing} does not exist' in done.stderr

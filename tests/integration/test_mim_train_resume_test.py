@@ -8,57 +8,17 @@ the test steps load their checkpoints.
 from __future__ import annotations
 
 import json
-import os
 import re
-import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from _helpers import ROOT, mim, run
 
-ROOT = Path(__file__).resolve().parents[2]
-DEMO = ROOT / 'demo' / 'data' / 'kitti'
 CONFIG = (
     ROOT / 'projects/SMOKE/configs/mogde-smoke_dla34_dlaneck-nodcn_gn-all_1xb2-2e_kitti-mini-cpu.py'
 )
 
 pytestmark = pytest.mark.slow
-
-
-def _mim() -> list[str]:
-    exe = shutil.which('mim')
-    if exe is None:
-        raise RuntimeError('openmim is not installed (tools/install.sh installs it)')
-    return [exe]
-
-
-def _run(args: list[str], cwd: Path) -> str:
-    env = dict(os.environ, PYTHONWARNINGS='ignore', OMP_NUM_THREADS='2')
-    res = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
-    out = res.stdout + res.stderr
-    assert res.returncode == 0, f'{" ".join(args)} failed:\n{out[-6000:]}'
-    return out
-
-
-@pytest.fixture(scope='module')
-def data_root(tmp_path_factory) -> Path:
-    """The embedded frames with freshly converted infos, in a temp folder."""
-    root = tmp_path_factory.mktemp('kitti') / 'kitti'
-    shutil.copytree(DEMO, root)
-    _run(
-        [
-            sys.executable,
-            'tools/dataset_converters/create_kitti_infos.py',
-            '--root',
-            str(root),
-            '--out-dir',
-            str(root),
-        ],
-        ROOT,
-    )
-    assert (root / 'kitti_infos_train.pkl').is_file()
-    return root
 
 
 def _cfg_options(root: Path, epochs: int) -> list[str]:
@@ -80,7 +40,7 @@ def _cfg_options(root: Path, epochs: int) -> list[str]:
 
 def test_train_resume_test(data_root: Path, tmp_path: Path) -> None:
     work = tmp_path / 'work'
-    train = _mim() + [
+    train = mim() + [
         'train',
         'mmdet3d',
         str(CONFIG),
@@ -89,17 +49,17 @@ def test_train_resume_test(data_root: Path, tmp_path: Path) -> None:
         '--launcher',
         'none',
     ]
-    _run(train + _cfg_options(data_root, epochs=1), ROOT)
+    run(train + _cfg_options(data_root, epochs=1), ROOT)
     first = work / 'epoch_1.pth'
     assert first.is_file()
     assert (work / 'last_checkpoint').read_text().strip().endswith('epoch_1.pth')
 
-    out = _run(train + ['--resume'] + _cfg_options(data_root, epochs=2), ROOT)
+    out = run(train + ['--resume'] + _cfg_options(data_root, epochs=2), ROOT)
     assert re.search(r'resumed epoch: 1, iter: \d+', out), out[-3000:]
     assert (work / 'epoch_2.pth').is_file()
 
-    test = _mim() + ['test', 'mmdet3d', str(CONFIG), '--checkpoint', str(work / 'epoch_2.pth')]
-    out = _run(
+    test = mim() + ['test', 'mmdet3d', str(CONFIG), '--checkpoint', str(work / 'epoch_2.pth')]
+    out = run(
         test + ['--work-dir', str(work), '--launcher', 'none'] + _cfg_options(data_root, 2), ROOT
     )
     assert 'Car AP40@0.70, 0.70, 0.70' in out

@@ -8,7 +8,6 @@ and a hand-worked pixel.
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -18,7 +17,6 @@ from mmdet3d.registry import MODELS
 
 import mogde_plugin.models  # noqa: F401  (registers the head and the loss)
 from mogde_plugin.models.dense_heads import MoGDECameraPoseHead
-from mogde_plugin.models.necks import gde as gde_module
 from mogde_plugin.models.necks.gde import MoGDEGroundDepthEstimator
 
 B_KITTI = 0.54
@@ -128,6 +126,25 @@ def test_gt_map_equals_ray_cast(b: float) -> None:
         assert out['pitch'][k].item() == pytest.approx(poses[k][0], abs=1e-4)
         assert out['roll'][k].item() == pytest.approx(poses[k][1], abs=1e-4)
         assert out['cam_height'][k].item() == pytest.approx(poses[k][2], abs=1e-6)
+
+
+def test_ground_from_features_is_tensors_only() -> None:
+    """The tensor method (what the ONNX export traces) with the pose as tensors equals the ray
+    cast; a 'gt' source without the pose is an error."""
+    rng = np.random.default_rng(13)
+    h, w, s = 12, 20, 4
+    K = random_K(rng, w * s, h * s)
+    gde = MoGDEGroundDepthEstimator(pose_head=None, pose_source='gt', height_source='gt')
+    pitch, roll, height = math.radians(3.0), math.radians(-2.0), 1.7
+    pose = {k: torch.tensor([v]) for k, v in dict(pitch=pitch, roll=roll, height=height).items()}
+    out = gde.ground_from_features(torch.zeros(1, 4, h, w), torch.tensor(K[None]).float(), pose)
+    ref = ray_cast_disparity(K, pitch, roll, height, h, w, s, B_KITTI, 0.0)
+    got = out['ground_depth'][0, 0].double().numpy() * K[1, 1]
+    np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-5 * ref.max())
+    assert out['pitch'].item() == pytest.approx(3.0, abs=1e-5)
+    assert out['cam_height'].item() == pytest.approx(1.7)
+    with pytest.raises(ValueError, match='gt_pose'):
+        gde.ground_from_features(torch.zeros(1, 4, h, w), torch.tensor(K[None]).float())
 
 
 def test_cell_centre_convention_hand_worked() -> None:
@@ -266,6 +283,7 @@ def test_bad_metas_raise_naming_the_image() -> None:
     bad = make_metas([K, K], [(0.0, 0.0, 1.65)] * 2)
     del bad[0]['input_cam2img']
     bad[0]['cam2img'] = K
+    bad[0]['scale_factor'] = (0.5, 0.5)  # a resize ran: cam2img is not the input's camera
     with pytest.raises(KeyError, match=r'000000\.png.*input_cam2img'):
         gde(feats, bad)
 
@@ -289,18 +307,11 @@ def test_bad_metas_raise_naming_the_image() -> None:
         gde(feats[:1], no_name)
 
 
-def test_cam2img_fallback_is_opt_in_and_4x4_accepted() -> None:
+def test_cam2img_of_an_unmoved_image_and_4x4_accepted() -> None:
     K4 = [[200.0, 0.0, 40.0, 1.0], [0.0, 200.0, 24.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0, 0, 0, 1.0]]
-    metas = [dict(cam2img=K4, batch_input_shape=(48, 80))]
-    gde = MoGDEGroundDepthEstimator(
-        pose_head=None, pose_source='nominal', allow_cam2img_fallback=True
-    )
-    gde_module._warned_cam2img_fallback = False
-    with warnings.catch_warnings(record=True) as rec:
-        warnings.simplefilter('always')
-        out = gde(torch.zeros(1, 4, 12, 20), metas)
-        gde(torch.zeros(1, 4, 12, 20), metas)
-    assert sum('input_cam2img' in str(r.message) for r in rec) == 1  # warned once
+    metas = [dict(cam2img=K4, batch_input_shape=(48, 80))]  # no transform recorded
+    gde = MoGDEGroundDepthEstimator(pose_head=None, pose_source='nominal')
+    out = gde(torch.zeros(1, 4, 12, 20), metas)
     np.testing.assert_allclose(out['cam2img'][0].numpy(), np.asarray(K4)[:3, :3])
 
 
@@ -383,3 +394,49 @@ def test_fusion_input_is_the_same_at_two_input_resolutions(pose: tuple) -> None:
     pooled = F.avg_pool2d(f, 4)[0, 0]
     np.testing.assert_allclose(got[on_ground.numpy()], pooled[on_ground].numpy(), rtol=1e-5)
     assert 0.54 / 8 < float(pooled.max()) < 0.54 / 4  # the nearest ground is 4-8 m away
+
+
+# ------------------------------------------------------------------ defaults, stock metas
+def test_default_pose_head_only_where_the_map_uses_a_predicted_pose() -> None:
+    assert isinstance(MoGDEGroundDepthEstimator().pose_head, MoGDECameraPoseHead)
+    for source in ('nominal', 'gt'):
+        gde = MoGDEGroundDepthEstimator(pose_source=source)
+        assert gde.pose_head is None
+        assert gde.needs_ground_pose(training=True) == (source == 'gt')
+        assert gde.needs_ground_pose(training=False) == (source == 'gt')
+    with_head = MoGDEGroundDepthEstimator(pose_head=small_head(), pose_source='nominal')
+    assert with_head.needs_ground_pose(training=True)  # the head's pose loss
+    assert not with_head.needs_ground_pose(training=False)
+    assert not MoGDEGroundDepthEstimator().needs_ground_pose(training=False)
+
+
+def test_in_channels_sets_the_pose_head_channels() -> None:
+    gde = MoGDEGroundDepthEstimator(in_channels=256)
+    assert gde.pose_head.in_channels == 256
+    head = small_head()
+    assert MoGDEGroundDepthEstimator(pose_head=head, in_channels=4).pose_head is not None
+    with pytest.raises(ValueError, match='in_channels 4 != in_channels 8'):
+        MoGDEGroundDepthEstimator(pose_head=head, in_channels=8)
+
+
+def test_stock_affine_resize_metas_use_the_stride_as_down_ratio() -> None:
+    """A stock AffineResize to 80x48 (output grid 20x12 at stride 4), written out by hand."""
+    K0 = np.array([[200.0, 0.0, 40.0], [0.0, 200.0, 24.0], [0.0, 0.0, 1.0]])
+    s = 0.5  # a 160x96 image warped to 80x48: trans_mat maps it to the 20x12 grid, scale s / 4
+    trans_mat = np.array([[s / 4, 0.0, 0.0], [0.0, s / 4, 0.0], [0.0, 0.0, 1.0]], np.float32)
+    meta = dict(
+        cam2img=K0.tolist(),
+        ori_shape=(96, 160),
+        img_shape=(48, 80),
+        trans_mat=trans_mat,
+        affine_aug=False,
+        batch_input_shape=(48, 80),
+    )
+    # the image affine: scale 0.5 about the centres (80, 48) -> (40, 24), i.e. diag(0.5, 0.5, 1)
+    K = np.array([[100.0, 0.0, 20.0], [0.0, 100.0, 12.0], [0.0, 0.0, 1.0]])
+    gde = MoGDEGroundDepthEstimator(pose_head=None, pose_source='nominal', stride=4)
+    out = gde(torch.zeros(1, 4, 12, 20), [meta])
+    np.testing.assert_allclose(out['cam2img'][0].double().numpy(), K, rtol=0, atol=1e-9)
+    gde8 = MoGDEGroundDepthEstimator(pose_head=None, pose_source='nominal', stride=8)
+    with pytest.raises(ValueError, match='down_ratio 8 does not match trans_mat'):
+        gde8(torch.zeros(1, 4, 6, 10), [meta])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import tarfile
 from pathlib import Path
 
@@ -69,3 +70,20 @@ def test_require_names_the_option_and_where_it_looked(tmp_path: Path, monkeypatc
     msg = str(exc.value)
     assert msg.startswith('--label-dir: not given, and the KITTI label files were not found')
     assert 'kitti_labels: not found' in msg and 'MOGDE_DATA' in msg
+
+
+def test_kitti_mini_root_argument(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """``--root`` defaults to kitti_mini where there is one, else it must be given."""
+    monkeypatch.setenv('MOGDE_DATA', str(tmp_path))
+    (tmp_path / 'kitti_mini' / 'training').mkdir(parents=True)
+    parser = argparse.ArgumentParser()
+    data_paths.add_kitti_mini_root_argument(parser, 'a KITTI root')
+    assert parser.parse_args([]).root == str(tmp_path / 'kitti_mini')
+    assert parser.parse_args(['--root', 'elsewhere']).root == 'elsewhere'
+    monkeypatch.setenv('MOGDE_DATA', str(tmp_path / 'kitti_mini'))  # holds no kitti_mini/
+    parser = argparse.ArgumentParser()
+    data_paths.add_kitti_mini_root_argument(parser, 'a KITTI root')
+    with pytest.raises(SystemExit) as exc:
+        parser.parse_args([])
+    assert exc.value.code == 2
+    assert parser.parse_args(['--root', 'r']).root == 'r'

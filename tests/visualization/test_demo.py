@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
+import subprocess
+import sys
 
 import cv2
 import pytest
@@ -13,6 +14,7 @@ from mmengine.config import Config
 
 from mogde_plugin.utils.data_paths import repo_root
 from mogde_plugin.visualization import NO_WEIGHTS_NOTE
+from mogde_plugin.visualization.demo import main as demo_main
 
 FRAME = EMBEDDED / 'training'
 IMAGE = FRAME / 'image_2' / '000008.png'
@@ -23,18 +25,9 @@ CONFIG = (
 )
 
 
-def _demo_main():
-    spec = importlib.util.spec_from_file_location(
-        'mono_det_demo', repo_root() / 'demo/mono_det_demo.py'
-    )
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod.main
-
-
 def test_demo_without_checkpoint(tmp_path, capsys) -> None:
     out = tmp_path / 'demo.png'
-    assert _demo_main()([str(IMAGE), str(CONFIG), '--calib', str(CALIB), '--out', str(out)]) == 0
+    assert demo_main([str(IMAGE), str(CONFIG), '--calib', str(CALIB), '--out', str(out)]) == 0
     printed = capsys.readouterr().out
     assert NO_WEIGHTS_NOTE in printed and 'pitch +0.00 deg' in printed and '(nominal)' in printed
     png = cv2.imread(str(out))
@@ -52,7 +45,7 @@ def test_demo_with_checkpoint_draws_boxes_and_the_predicted_pose(tmp_path, capsy
     torch.save({'state_dict': model.state_dict(), 'meta': {}}, ckpt)
     out = tmp_path / 'demo.png'
     args = [str(IMAGE), str(CONFIG), str(ckpt), '--calib', str(CALIB), '--out', str(out)]
-    assert _demo_main()(args + ['--score-thr', '0']) == 0
+    assert demo_main(args + ['--score-thr', '0']) == 0
     printed = capsys.readouterr().out
     assert '(predicted)' in printed and ' 0 boxes' not in printed
     assert 'pitch +0.00 deg, roll +0.00 deg' not in printed
@@ -70,7 +63,20 @@ def test_demo_errors_name_the_input(tmp_path, capsys, which: str) -> None:
         calib = str(tmp_path / 'broken.txt')
         (tmp_path / 'broken.txt').write_text('P2: 7 7\n')
     out = tmp_path / 'x.png'
-    assert _demo_main()([image, str(CONFIG), '--calib', calib, '--out', str(out)]) == 2
+    assert demo_main([image, str(CONFIG), '--calib', calib, '--out', str(out)]) == 2
     err = capsys.readouterr().err
     assert {'image': 'no_such.png', 'calib': 'no_such.txt', 'bad_calib': 'broken.txt'}[which] in err
     assert not out.exists()
+
+
+def test_the_script_is_the_command_line_of_main() -> None:
+    """``demo/mono_det_demo.py`` runs `main`: its help is the demo's (the flags and CALIB)."""
+    done = subprocess.run(
+        [sys.executable, str(repo_root() / 'demo' / 'mono_det_demo.py'), '--help'],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert '--calib' in done.stdout and '--score-thr' in done.stdout
+    assert '"fx,fy,cx,cy"' in done.stdout

@@ -26,92 +26,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tarfile
 import time
-from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, Optional, Sequence
 
-from mogde_plugin.analysis.check_eval import evaluate, format_table, labels_as_predictions
-from mogde_plugin.evaluation import parse_kitti_label_lines
-from mogde_plugin.utils import data_paths
-
-
-def _label_files_in(folder: Path) -> Optional[Path]:
-    for cand in (folder / 'training' / 'label_2', folder / 'label_2', folder):
-        if cand.is_dir() and any(cand.glob('*.txt')):
-            return cand
-    return None
-
-
-def load_labels(
-    root: Optional[str], split: str, label_dir: Optional[str], ids_file: Optional[str]
-) -> Tuple[List[str], List[dict]]:
-    """Frame ids and their ground-truth annotation dicts.
-
-    Args:
-        root: KITTI root with ``training/label_2`` and ``ImageSets/<split>.txt``; with
-            neither ``root`` nor ``label_dir``, the resolver's (``data_paths.kitti_root()``).
-        split: ImageSets split name (with ``root``).
-        label_dir: alternative to ``root``: label files only (see module docstring); every
-            file is used unless ``ids_file`` lists the frames.
-        ids_file: optional file of frame ids, one per line.
-
-    Returns:
-        ``(ids, annos)``.
-    """
-    if root is not None and label_dir is not None:
-        raise SystemExit('give at most one of --root and --label-dir')
-    if root is None and label_dir is None:
-        try:
-            root = str(data_paths.kitti_root())
-        except FileNotFoundError as err:  # MOGDE_DATA is not a directory
-            raise SystemExit(f'--root not given: {err}') from None
-    ids: Optional[List[str]] = None
-    if ids_file is not None:
-        ids = Path(ids_file).read_text().split()
-    if root is not None:
-        label_folder = Path(root) / 'training' / 'label_2'
-        if not label_folder.is_dir():
-            raise SystemExit(f'{label_folder} does not exist')
-        if ids is None:
-            split_file = Path(root) / 'ImageSets' / f'{split}.txt'
-            if not split_file.is_file():
-                raise SystemExit(f'{split_file} does not exist')
-            ids = split_file.read_text().split()
-        return ids, [_read(label_folder / f'{i}.txt') for i in ids]
-
-    source = Path(label_dir)
-    folder = _label_files_in(source) if source.is_dir() else None
-    if folder is not None:
-        if ids is None:
-            ids = sorted(p.stem for p in folder.glob('*.txt'))
-        return ids, [_read(folder / f'{i}.txt') for i in ids]
-    archives = [source] if source.is_file() else sorted(source.glob('*.tar.gz'))
-    if len(archives) != 1:
-        raise SystemExit(f'{source}: no label files and not exactly one .tar.gz archive')
-    return _load_archive(archives[0], ids)
-
-
-def _read(path: Path) -> dict:
-    if not path.is_file():
-        raise SystemExit(f'missing label file {path}')
-    return parse_kitti_label_lines(path.read_text().splitlines(), str(path))
-
-
-def _load_archive(archive: Path, ids: Optional[List[str]]) -> Tuple[List[str], List[dict]]:
-    texts: Dict[str, Tuple[str, str]] = {}
-    with tarfile.open(archive) as tar:
-        for member in tar:
-            if member.isfile() and member.name.endswith('.txt'):
-                stem = Path(member.name).stem
-                data = tar.extractfile(member).read().decode()
-                texts[stem] = (f'{archive}:{member.name}', data)
-    if ids is None:
-        ids = sorted(texts)
-    missing = [i for i in ids if i not in texts]
-    if missing:
-        raise SystemExit(f'{archive} has no label file for frames {missing[:5]}...')
-    return ids, [parse_kitti_label_lines(texts[i][1].splitlines(), texts[i][0]) for i in ids]
+from mogde_plugin.analysis.check_eval import (
+    evaluate,
+    format_table,
+    labels_as_predictions,
+    load_labels,
+)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> Dict[str, float]:
@@ -144,7 +67,10 @@ def main(argv: Optional[Sequence[str]] = None) -> Dict[str, float]:
     args = parser.parse_args(argv)
 
     t0 = time.perf_counter()
-    ids, gt_annos = load_labels(args.root, args.split, args.label_dir, args.ids)
+    try:
+        ids, gt_annos = load_labels(args.root, args.split, args.label_dir, args.ids)
+    except (FileNotFoundError, ValueError) as err:
+        raise SystemExit(str(err)) from None
     if args.first is not None:
         ids, gt_annos = ids[: args.first], gt_annos[: args.first]
     dt_annos = labels_as_predictions(

@@ -42,62 +42,31 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import List, Optional
 
 import torch
 
-from mogde_plugin.analysis.lidar_ground_depth import COLUMNS, bin_table, frame_errors
-from mogde_plugin.utils.data_paths import kitti_mini_root
+from mogde_plugin.analysis.lidar_ground_depth import depth_report, format_depth_report
+from mogde_plugin.utils.data_paths import add_kitti_mini_root_argument
 
 
 def main(argv: Optional[List[str]] = None) -> int:
     """Print the per-bin table (or JSON)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    default_root = kitti_mini_root()
-    parser.add_argument(
-        '--root',
-        default=None if default_root is None else str(default_root),
-        required=default_root is None,
-        help='KITTI root with training/ (default: kitti_mini from the data resolver)',
+    add_kitti_mini_root_argument(
+        parser, 'KITTI root with training/ (default: kitti_mini from the data resolver)'
     )
     parser.add_argument('--max-depth', type=float, default=80.0, help='ground points up to (m)')
     parser.add_argument('--json', action='store_true', help='print JSON instead of a table')
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    train_dir = Path(args.root) / 'training'
-    frames = sorted(p.stem for p in (train_dir / 'velodyne').glob('*.bin'))
-    if not frames:
-        print(f'error: no velodyne scans under {train_dir}', file=sys.stderr)
+    try:
+        report = depth_report(args.root, args.max_depth)
+    except FileNotFoundError as err:
+        print(f'error: {err}', file=sys.stderr)
         return 1
-    results = [frame_errors(train_dir, f, args.max_depth) for f in frames]
-    table = bin_table(results)
-    with_objects = [r for r in results if r['sources']['objects'] == 'objects']
-    table_objects = bin_table(with_objects) if with_objects else []
-    sources = {r['frame']: r['sources'] for r in results}
-    if args.json:
-        out = dict(frames=frames, bins=table, bins_objects_frames=table_objects, sources=sources)
-        print(json.dumps(out, indent=2))
-        return 0
-    _print_table(table, f'all {len(frames)} frames with LiDAR')
-    nominal = [f for f, s in sources.items() if s['objects'] == 'nominal']
-    print(f'objects column is the nominal pose on {len(nominal)} frames (< 3 objects): {nominal}')
-    missing = [f for f, s in sources.items() if s['planes'] == 'nominal']
-    if missing:
-        print(f'planes column is the nominal pose on (no planes file): {missing}')
-    if table_objects:
-        print()
-        _print_table(table_objects, f'the {len(with_objects)} frames with an objects plane')
+    print(json.dumps(report, indent=2) if args.json else format_depth_report(report))
     return 0
-
-
-def _print_table(table: List[Dict[str, Any]], title: str) -> None:
-    print(f'Median relative ground-depth error at LiDAR ground pixels, {title}:')
-    print('| depth (m) | ground points | frames | nominal | lidar (in-sample) | objects | planes |')
-    print('|---|---|---|---|---|---|---|')
-    for row in table:
-        vals = ' | '.join('-' if row[c] is None else f'{row[c]:.3f}' for c in COLUMNS)
-        print(f'| {row["bin"]} | {row["points"]} | {row["frames"]} | {vals} |')
 
 
 if __name__ == '__main__':

@@ -7,11 +7,12 @@ Usage::
         [--size W H] [--label-dir DIR_OR_TAR] [--calib FILE] [--workers 2] [--convert]
 
 Writes ``DIR/training/{image_2,label_2,calib,planes,velodyne}``, ``DIR/ImageSets`` and
-``DIR/synthetic_meta.json`` (mogde_plugin.datasets.synthetic_kitti documents the scenes, the
-camera and the labels); ``--convert`` also writes the mmdet3d info files
-(``DIR/kitti_infos_{train,val,trainval}.pkl``) with the package's converter, which is what
-``tools/dataset_converters/create_kitti_infos.py --root DIR`` does. Defaults: the labels of the
-data resolver's ``kitti_labels`` (all 7481 files), the calibration of its KITTI frame 000008.
+``DIR/synthetic_meta.json`` (mogde_plugin.datasets.synthetic_kitti and the scene and render
+modules it names document the scenes, the camera and the labels); ``--convert`` also writes the
+mmdet3d info files (``DIR/kitti_infos_{train,val,trainval}.pkl``) with the package's
+converter, which is what ``tools/dataset_converters/create_kitti_infos.py --root DIR`` does.
+Defaults: the labels of the data resolver's ``kitti_labels`` (all 7481 files), the calibration
+of its KITTI frame 000008.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ import time
 from typing import Optional, Sequence
 
 from mogde_plugin.datasets.kitti_io import KittiFormatError, KittiMissingFileError
-from mogde_plugin.datasets.synthetic_kitti import POSE_DISTRIBUTIONS, write_synthetic_kitti
+from mogde_plugin.datasets.synthetic_kitti import write_synthetic_kitti
+from mogde_plugin.datasets.synthetic_scene import POSE_DISTRIBUTIONS
 
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:

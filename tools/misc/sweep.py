@@ -21,41 +21,27 @@ runs the others first). The summary (mean +- std over seeds per config, rows cho
 ``--table-metrics`` fnmatch patterns) is printed; ``--out`` writes the runs as CSV (``.csv``),
 the summary table (``.md``) or everything (``.json``); nothing is written without it.
 Relative paths in the configs (``data_root``) resolve against the current directory, as for
-``mim train``. The numbers are computed by ``mogde_plugin.analysis.sweep``.
+``mim train``. The numbers are computed by ``mogde_plugin.analysis.sweep``, the runs run by
+``mogde_plugin.analysis.sweep_run``.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
 import sys
-import time
 from pathlib import Path
-from typing import List, Optional, Sequence
+from typing import Optional, Sequence
 
 from mogde_plugin.analysis.sweep import (
     DEFAULT_TABLE_METRICS,
-    TEST_LOG_NAME,
-    TEST_SUBDIR,
-    TRAIN_LOG_NAME,
-    SweepRun,
-    collect_run_metrics,
-    format_csv,
     format_markdown,
-    has_test_loop,
-    last_checkpoint,
     load_run_result,
-    mim_test_command,
     mim_train_command,
     plan_sweep,
     run_is_finished,
     summarize,
-    timestamp_dirs,
-    write_run_result,
 )
-
-OUT_SUFFIXES = ('.csv', '.md', '.json')
+from mogde_plugin.analysis.sweep_run import OUT_SUFFIXES, run_runs, write_reports
 
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
@@ -100,48 +86,6 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     return args
 
 
-def execute(command: List[str], log_path: Path) -> int:
-    """Run one process with its output in ``log_path``; its exit status."""
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    with open(log_path, 'w') as log:
-        log.write('$ ' + ' '.join(command) + '\n')
-        log.flush()
-        return subprocess.call(command, stdout=log, stderr=subprocess.STDOUT)
-
-
-def run_one(run: SweepRun, args: argparse.Namespace) -> Optional[str]:
-    """Train (and test) one run and record it; None on success, else the failure message."""
-    started = time.time()
-    ignore_train = timestamp_dirs(run.work_dir)
-    ignore_test = timestamp_dirs(run.work_dir / TEST_SUBDIR)
-    commands = [mim_train_command(run, gpus=args.gpus)]
-    log = run.work_dir / TRAIN_LOG_NAME
-    print(f'[sweep] {run.describe()}: training (log: {log})', flush=True)
-    rc = execute(commands[0], log)
-    if rc:
-        return f'{run.describe()} failed in training (exit status {rc}); log: {log}'
-    if not args.no_test and has_test_loop(run.config, run.cfg_options):
-        try:
-            ckpt = last_checkpoint(run.work_dir, newer_than=started)
-        except FileNotFoundError as err:
-            return f'{run.describe()}: cannot test: {err}; log: {log}'
-        commands.append(mim_test_command(run, ckpt, gpus=args.gpus))
-        log = run.work_dir / TEST_LOG_NAME
-        print(f'[sweep] {run.describe()}: testing {ckpt.name} (log: {log})', flush=True)
-        rc = execute(commands[1], log)
-        if rc:
-            return f'{run.describe()} failed in testing (exit status {rc}); log: {log}'
-    metrics, source = collect_run_metrics(run.work_dir, ignore_train, ignore_test)
-    if not metrics:
-        return (
-            f'{run.describe()}: finished but no validation or test metrics were found in '
-            f'{run.work_dir}; log: {log}'
-        )
-    write_run_result(run, metrics, source, commands)
-    print(f'[sweep] {run.describe()}: done ({len(metrics)} {source} metrics)', flush=True)
-    return None
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the sweep; the exit status (0 all runs finished, 1 a run failed, 2 bad input)."""
     args = parse_args(argv)
@@ -161,42 +105,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             state = 'finished' if finished[run] else 'to run'
             print(f'{run.describe()}: {state}: {" ".join(mim_train_command(run, gpus=args.gpus))}')
         return 0
-    failures = []
-    for run in runs:
-        if finished[run]:
-            print(f'[sweep] {run.describe()}: finished before, skipped', flush=True)
-            continue
-        message = run_one(run, args)
-        if message:
-            print(f'sweep: {message}', file=sys.stderr, flush=True)
-            failures.append(message)
-            if not args.keep_going:
-                return 1
+    failures, stopped = run_runs(
+        runs, finished, gpus=args.gpus, test=not args.no_test, keep_going=args.keep_going
+    )
+    if stopped:
+        return 1
     done = [r for r in runs if run_is_finished(r)]
     loaded = [(r, *load_run_result(r)) for r in done]
     summary = summarize([(r, m) for r, m, _ in loaded])
     table = format_markdown(summary, args.table_metrics, args.digits)
     print(table)
-    for out in args.out:
-        path = Path(out)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if path.suffix == '.csv':
-            path.write_text(format_csv(loaded))
-        elif path.suffix == '.md':
-            path.write_text(table + '\n')
-        else:
-            report = dict(
-                runs=[
-                    dict(**r.settings(), work_dir=str(r.work_dir), source=s, metrics=m)
-                    for r, m, s in loaded
-                ],
-                summary={
-                    c: {k: dict(mean=v[0], std=v[1], n=v[2]) for k, v in per.items()}
-                    for c, per in summary.items()
-                },
-            )
-            path.write_text(json.dumps(report, indent=1) + '\n')
-        print(f'[sweep] wrote {path}')
+    write_reports(args.out, loaded, summary, table)
     if failures:
         print(f'sweep: {len(failures)} of {len(runs)} runs failed:', file=sys.stderr)
         for message in failures:

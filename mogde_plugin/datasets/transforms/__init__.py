@@ -5,39 +5,42 @@ Pipeline order: ``LoadImageFromFileMono3D`` -> ``LoadAnnotations3D`` -> :class:`
 (:class:`MoGDERandomFlip3D`, :class:`RandomCameraPose`, stock ``RandomShiftScale``,
 :class:`MoGDEAffineResize`, :class:`MoGDEResize3D`, :class:`MoGDERandomResize3D`)
 -> photometric transforms (any) -> :class:`MoGDEPack3DDetInputs`.
+
+Every geometric one is a :class:`CameraTrackingTransform` (the camera bookkeeping of
+:mod:`.camera_state`); the camera, box and ground-pose updates they share are in
+:mod:`mogde_plugin.structures`.
+
+A pipeline of stock mmdet3d transforms gets the ground-pose labels from
+:class:`MoGDEGroundPoseHook` (``custom_hooks``, registered in HOOKS), which puts
+:class:`LoadStockGroundPose` before its packer.
 """
 
-from .camera_pose import RandomCameraPose, rotate_camera_boxes
-from .camera_state import CAMERA_KEYS, compose_projection, split_projection
+from .camera_pose import RandomCameraPose
+from .camera_state import CAMERA_KEYS, CameraTrackingTransform
 from .formatting import MOGDE_META_KEYS, STOCK_META_KEYS, MoGDEPack3DDetInputs
-from .ground_pose import (
-    LoadGroundPose,
-    flip_ground_pose,
-    make_ground_pose,
-    rotate_ground_pose_dict,
-)
+from .ground_pose import LoadGroundPose, LoadStockGroundPose
+from .ground_pose_hook import MoGDEGroundPoseHook
 from .image_transforms import (
     MoGDEAffineResize,
     MoGDERandomFlip3D,
     MoGDERandomResize3D,
     MoGDEResize3D,
 )
+from .random_crop_scale import RandomCropScale
 
 __all__ = [
     'CAMERA_KEYS',
     'MOGDE_META_KEYS',
     'STOCK_META_KEYS',
+    'CameraTrackingTransform',
     'LoadGroundPose',
+    'LoadStockGroundPose',
     'MoGDEAffineResize',
+    'MoGDEGroundPoseHook',
     'MoGDEPack3DDetInputs',
     'MoGDERandomFlip3D',
     'MoGDERandomResize3D',
     'MoGDEResize3D',
     'RandomCameraPose',
-    'compose_projection',
-    'flip_ground_pose',
-    'make_ground_pose',
-    'rotate_camera_boxes',
-    'rotate_ground_pose_dict',
-    'split_projection',
+    'RandomCropScale',
 ]

@@ -19,96 +19,26 @@ Stock mmdet3d transforms that move pixels (``AffineResize``, ``RandomFlip3D``, `
 ...) do not update these entries. To make a wrong pipeline fail loudly instead of producing a
 silently wrong camera, every MoGDE transform stores a snapshot (image size and ``cam2img``)
 after it ran and checks it the next time a MoGDE transform runs.
+
+Every MoGDE transform is a :class:`CameraTrackingTransform`: it starts / checks the
+bookkeeping, applies its own change (:meth:`CameraTrackingTransform.apply_camera_change`) and
+records the snapshot. Readers of the packed entries (models, metrics) use
+:mod:`mogde_plugin.structures.camera`.
 """
 
 from __future__ import annotations
 
-from typing import Any, Tuple
+from typing import Tuple
 
 import numpy as np
+from mmcv.transforms import BaseTransform
+
+from mogde_plugin.structures.camera import image_name, pixel_move_records, split_projection
 
 #: results keys written by the MoGDE transforms (packed by ``MoGDEPack3DDetInputs``).
 CAMERA_KEYS: Tuple[str, ...] = ('input_cam2img', 'img_warp', 'cam_rotation')
 
 _SNAPSHOT_KEY = '_mogde_camera_snapshot'
-
-
-def _sample_name(results: dict) -> str:
-    """A short description of the sample for error messages."""
-    parts = []
-    if 'sample_idx' in results:
-        parts.append(f'sample_idx={results["sample_idx"]}')
-    if 'img_path' in results:
-        parts.append(f'img_path={results["img_path"]}')
-    return ', '.join(parts) if parts else 'sample'
-
-
-def split_projection(P: Any) -> Tuple[np.ndarray, np.ndarray]:
-    """Split a projection ``[K | K t]`` into the intrinsics K and the camera offset t.
-
-    Args:
-        P: ``(3, 3)``, ``(3, 4)`` or ``(4, 4)`` (last row ``(0, 0, 0, 1)``) array-like.
-
-    Returns:
-        (K ``(3, 3)``, t ``(3,)``) float64; ``t = K^-1 p4`` (zeros for a ``(3, 3)`` P), so a
-        point X of the 3D frame is imaged at ``K (X + t)``.
-
-    Raises:
-        ValueError: for another shape, a wrong last row of a 4x4 or a singular K.
-    """
-    P = np.asarray(P, dtype=np.float64)
-    if P.shape not in ((3, 3), (3, 4), (4, 4)):
-        raise ValueError(f'cam2img must be 3x3, 3x4 or 4x4, got shape {P.shape}')
-    if P.shape == (4, 4) and not np.allclose(P[3], (0.0, 0.0, 0.0, 1.0)):
-        raise ValueError(f'a 4x4 cam2img must end with the row (0, 0, 0, 1), got {P[3]}')
-    K = P[:3, :3].copy()
-    if abs(np.linalg.det(K)) < 1e-12:
-        raise ValueError(f'cam2img has a singular 3x3 part: {K.tolist()}')
-    t = np.zeros(3) if P.shape == (3, 3) else np.linalg.solve(K, P[:3, 3])
-    return K, t
-
-
-def compose_projection(K: np.ndarray, t: np.ndarray, shape: Tuple[int, ...]) -> np.ndarray:
-    """Inverse of :func:`split_projection`: ``[K | K t]`` in the requested shape.
-
-    Args:
-        K: ``(3, 3)``.
-        t: ``(3,)``.
-        shape: ``(3, 3)`` (t must then be zero), ``(3, 4)`` or ``(4, 4)``.
-
-    Returns:
-        P of ``shape``, float64.
-    """
-    K = np.asarray(K, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64)
-    if tuple(shape) == (3, 3):
-        if np.abs(t).max() > 1e-9:
-            raise ValueError(f'a 3x3 cam2img cannot hold a camera offset t = {t.tolist()}')
-        return K.copy()
-    P = np.eye(4)
-    P[:3, :3] = K
-    P[:3, 3] = K @ t
-    return P[:3] if tuple(shape) == (3, 4) else P
-
-
-def write_cam2img(results: dict, P: np.ndarray) -> None:
-    """Overwrite ``results['cam2img']`` with P IN PLACE (a nested list or an ndarray).
-
-    In place, like the stock transforms, so the alias ``results['images'][cam]['cam2img']``
-    that ``LoadImageFromFileMono3D`` creates sees the same values.
-
-    Args:
-        results: The results dict.
-        P: The new projection, same shape as the current ``cam2img``.
-    """
-    current = results['cam2img']
-    if np.asarray(current).shape != P.shape:
-        raise ValueError(f'cam2img shape {np.asarray(current).shape} != {P.shape}')
-    if isinstance(current, np.ndarray):
-        current[...] = P
-        return
-    for i, row in enumerate(current):
-        row[:] = P[i] if isinstance(row, np.ndarray) else [float(v) for v in P[i]]
 
 
 def _snapshot(results: dict) -> dict:
@@ -122,7 +52,7 @@ def _check_keys(results: dict, who: str) -> None:
     for key in ('img', 'cam2img'):
         if key not in results:
             raise KeyError(
-                f'{who}: results has no {key!r} ({_sample_name(results)}); load the image with '
+                f'{who}: results has no {key!r} ({image_name(results)}); load the image with '
                 "LoadImageFromFileMono3D (it sets 'img' and 'cam2img') before this transform"
             )
 
@@ -157,26 +87,17 @@ def ensure_camera_state(results: dict, who: str) -> None:
         if changed:
             raise RuntimeError(
                 f'{who}: the image geometry changed since the last MoGDE transform '
-                f'({"; ".join(changed)}) in {_sample_name(results)}: a stock transform '
+                f'({"; ".join(changed)}) in {image_name(results)}: a stock transform '
                 '(AffineResize, RandomFlip3D, Resize3D, RandomResize3D, RandomCrop3D, ...) ran '
                 'without updating input_cam2img. Use MoGDEAffineResize, MoGDERandomFlip3D, '
                 'MoGDEResize3D or MoGDERandomResize3D instead.'
             )
         return
-    evidence = []
-    if 'ori_shape' in results and tuple(results['ori_shape'][:2]) != tuple(
-        results['img'].shape[:2]
-    ):
-        evidence.append(f'image size {results["img"].shape[:2]} != ori_shape')
-    if results.get('flip', False):
-        evidence.append("'flip' is True")
-    for key in ('trans_mat', 'scale_factor', 'img_crop_offset', 'crop_offset'):
-        if key in results and not (key == 'scale_factor' and np.allclose(results[key], 1.0)):
-            evidence.append(f'{key!r} is set')
+    evidence = pixel_move_records(dict(results, img_shape=results['img'].shape[:2]))
     if evidence:
         raise RuntimeError(
             f'{who}: the camera bookkeeping must start on the loaded image, but a geometric '
-            f'transform already ran ({"; ".join(evidence)}) in {_sample_name(results)}. Put '
+            f'transform already ran ({"; ".join(evidence)}) in {image_name(results)}. Put '
             'LoadGroundPose right after the loading transforms and use the MoGDE variants of '
             'the geometric transforms.'
         )
@@ -191,3 +112,43 @@ def ensure_camera_state(results: dict, who: str) -> None:
 def commit_camera_state(results: dict) -> None:
     """Record the snapshot after a MoGDE transform updated the camera entries."""
     results[_SNAPSHOT_KEY] = _snapshot(results)
+
+
+class CameraTrackingTransform(BaseTransform):
+    """Base of the MoGDE transforms: the camera bookkeeping around one camera change.
+
+    :meth:`transform` runs :func:`ensure_camera_state`, then :meth:`apply_camera_change` (the
+    subclass's own change of the image, labels and camera entries), then
+    :func:`commit_camera_state`. A MoGDE variant of a stock transform lists this class first
+    (``class MoGDEX(CameraTrackingTransform, X)``) and calls :meth:`stock_transform` for the
+    stock part.
+    """
+
+    def transform(self, results: dict) -> dict:
+        """Check the camera state, apply this transform's change, record the new state.
+
+        Args:
+            results: The pipeline's results dict.
+
+        Returns:
+            The transformed results.
+        """
+        ensure_camera_state(results, type(self).__name__)
+        results = self.apply_camera_change(results)
+        commit_camera_state(results)
+        return results
+
+    def apply_camera_change(self, results: dict) -> dict:
+        """This transform's change of the image, the labels and the camera entries.
+
+        Args:
+            results: The results dict, its camera state checked.
+
+        Returns:
+            The transformed results.
+        """
+        raise NotImplementedError(f'{type(self).__name__} must define apply_camera_change')
+
+    def stock_transform(self, results: dict) -> dict:
+        """The ``transform`` of the next class in the MRO (the stock transform wrapped)."""
+        return super().transform(results)

@@ -1,147 +1,53 @@
-"""Loading the per-frame ground pose, and updating it under flips and camera rotations.
+"""Loading the per-frame ground pose into ``results['ground_pose']``.
 
-``results['ground_pose']`` (the same layout as the info files') is a dict::
+Two loaders, one validation (:class:`_GroundPoseLoading`):
 
-    dict(pitch=deg, roll=deg, height=m, plane=[a, b, c, d], source=str)
+- :class:`LoadGroundPose`, first after the loading transforms of a MoGDE pipeline: the MoGDE
+  transforms that follow keep the pose right (flip, camera rotation);
+- :class:`LoadStockGroundPose`, last before packing in a pipeline of stock mmdet3d
+  transforms (``MoGDEGroundPoseHook`` puts it there): it applies the flip that
+  ``RandomFlip3D`` recorded, the only stock mono3D transform that changes the 3D scene.
 
-``plane`` uses the sign of KITTI's planes files (normal pointing up, ``d`` = height > 0), in the
-frame of the 3D labels. Pitch / roll / height and the plane always describe the same ground;
-every transform updates all of them. Image-space scaling, cropping and affine warps do not
-change the ground (the 3D scene is unchanged; only the intrinsics change).
+The dict's layout and its updates under flips and camera rotations are in
+:mod:`mogde_plugin.structures.ground_pose`; every MoGDE transform keeps pitch, roll, height and
+the plane of the dict consistent.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from typing import Any, Dict, Optional
+from typing import Any, Dict
 
 import numpy as np
 from mmcv.transforms import BaseTransform
 from mmdet3d.registry import TRANSFORMS
 
-from mogde_plugin.geometry.camera import MIRROR_X, rotate_ground_pose
-from mogde_plugin.geometry.pose import (
-    ground_normal,
-    plane_to_pose,
-    pose_to_plane,
-    pose_to_rotation,
-    rotation_to_pose,
+from mogde_plugin.geometry.pose import plane_to_pose
+from mogde_plugin.structures.camera import image_name
+from mogde_plugin.structures.ground_pose import (
+    NOMINAL_GROUND_POSE,
+    flip_ground_pose,
+    make_ground_pose,
 )
 
-from .camera_state import _sample_name, ensure_camera_state
+from .camera_state import CAMERA_KEYS, CameraTrackingTransform
 
-__all__ = ['LoadGroundPose', 'make_ground_pose', 'flip_ground_pose', 'rotate_ground_pose_dict']
-
-#: The nominal KITTI camera pose used when a frame has no ground pose.
-NOMINAL_GROUND_POSE = dict(pitch=0.0, roll=0.0, height=1.65)
-
-
-def _rad(degrees: Any) -> np.ndarray:
-    """Degrees -> radians as a 0-d float64 ndarray (so the geometry returns numpy)."""
-    return np.asarray(math.radians(float(degrees)), dtype=np.float64)
-
-
-def make_ground_pose(pitch: float, roll: float, height: float, source: str) -> Dict[str, Any]:
-    """A ``ground_pose`` dict with its plane computed from the pose.
-
-    Args:
-        pitch: degrees.
-        roll: degrees.
-        height: camera height above the ground, metres.
-        source: where the pose comes from (e.g. ``'lidar'``, ``'nominal'``).
-
-    Returns:
-        dict(pitch, roll, height, plane (list of 4 floats, KITTI sign), source).
-    """
-    plane = pose_to_plane(_rad(pitch), _rad(roll), np.asarray(float(height)))
-    return dict(
-        pitch=float(pitch),
-        roll=float(roll),
-        height=float(height),
-        plane=[float(v) for v in np.asarray(plane)],
-        source=str(source),
-    )
-
-
-def flip_ground_pose(ground_pose: Dict[str, Any]) -> Dict[str, Any]:
-    """The ground pose after mirroring the scene ``x -> -x`` (a horizontal image flip).
-
-    ``A' = M A M`` with ``M = diag(-1, 1, 1)`` (see ``geometry.camera.flip_intrinsics``): roll
-    changes sign, pitch and height do not; the plane is mirrored ``a -> -a``.
-
-    Args:
-        ground_pose: a ``ground_pose`` dict.
-
-    Returns:
-        A new ``ground_pose`` dict (same ``source``).
-    """
-    A = pose_to_rotation(_rad(ground_pose['pitch']), _rad(ground_pose['roll']))
-    M = np.asarray(MIRROR_X)
-    pitch, roll = rotation_to_pose(M @ A @ M)
-    return make_ground_pose(
-        math.degrees(float(pitch)),
-        math.degrees(float(roll)),
-        ground_pose['height'],
-        ground_pose['source'],
-    )
-
-
-def rotate_ground_pose_dict(
-    ground_pose: Dict[str, Any], R: np.ndarray, t: Optional[np.ndarray] = None
-) -> Dict[str, Any]:
-    """The ground pose after the camera rotation R about the camera centre ``-t``.
-
-    The 3D labels move as ``X -> R (X + t) - t`` (a rotation about the optical centre of the
-    camera whose projection is ``[K | K t]``; ``t = 0`` rotates about the frame's origin).
-    The ground rotates with them: ``A' = R A`` (pitch and roll from its normal). The height of
-    the rotation centre above the ground does not change, so the height of the frame's origin
-    becomes ``EL' = EL + (n - n') . t`` (millimetres for KITTI's 6 cm offset).
-
-    Args:
-        ground_pose: a ``ground_pose`` dict.
-        R: ``(3, 3)`` rotation.
-        t: ``(3,)`` camera offset (default zeros).
-
-    Returns:
-        A new ``ground_pose`` dict (same ``source``).
-    """
-    t = np.zeros(3) if t is None else np.asarray(t, dtype=np.float64)
-    p = _rad(ground_pose['pitch'])
-    r = _rad(ground_pose['roll'])
-    A_new = rotate_ground_pose(pose_to_rotation(p, r), np.asarray(R, dtype=np.float64))
-    p_new, r_new = rotation_to_pose(A_new)
-    n_old = ground_normal(p, r)
-    n_new = ground_normal(p_new, r_new)
-    height = float(ground_pose['height']) + float((n_old - n_new) @ t)
-    return make_ground_pose(
-        math.degrees(float(p_new)), math.degrees(float(r_new)), height, ground_pose['source']
-    )
+__all__ = ['LoadGroundPose', 'LoadStockGroundPose']
 
 
 def _finite_number(value: Any) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
 
 
-@TRANSFORMS.register_module()
-class LoadGroundPose(BaseTransform):
-    """Put the frame's ground pose into ``results['ground_pose']`` and start the camera state.
+class _GroundPoseLoading:
+    """The frame's ground pose from the info's ``ground_pose``, validated, or the fallback.
 
-    mmdet3d's ``Det3DDataset.parse_data_info`` / ``KittiDataset.parse_data_info`` (also with
-    ``load_type='fov_image_based'``) return the info dict itself with paths made absolute, so a
-    top-level ``ground_pose`` key written by the converter reaches the pipeline unchanged; no
-    dataset subclass is needed. This transform validates it (pitch, roll, height finite,
-    height > 0, ``plane`` consistent with the pose), fills in ``plane`` when it is missing, and
-    starts the per-sample camera bookkeeping (``input_cam2img``, ``img_warp``,
-    ``cam_rotation``; see :mod:`.camera_state`), so it must come right after the loading
-    transforms and before any geometric transform.
-
-    A frame without ``ground_pose`` gets the nominal pose (pitch 0, roll 0, height 1.65 m,
-    ``source='nominal'``) and a warning (the first one per transform instance; the count is in
+    The info's ``ground_pose`` must have finite pitch, roll, height (> 0) and, when present, a
+    ``plane`` consistent with them; ``plane`` is filled in when missing. A frame without one
+    gets the nominal pose (pitch 0, roll 0, height ``nominal_height``, ``source='nominal'``)
+    and a warning (the first one per transform instance; the count is in
     ``num_fallbacks``), or a ``KeyError`` with ``strict=True``.
-
-    Required keys: ``img``, ``cam2img`` (``LoadImageFromFileMono3D``). Added keys:
-    ``ground_pose``, ``input_cam2img``, ``img_warp``, ``cam_rotation``.
 
     Args:
         strict: Raise instead of falling back to the nominal pose.
@@ -158,7 +64,9 @@ class LoadGroundPose(BaseTransform):
         plane_atol_m: float = 0.001,
     ) -> None:
         if not (_finite_number(nominal_height) and nominal_height > 0):
-            raise ValueError(f'LoadGroundPose: nominal_height must be > 0, got {nominal_height}')
+            raise ValueError(
+                f'{type(self).__name__}: nominal_height must be > 0, got {nominal_height}'
+            )
         self.strict = strict
         self.nominal_height = float(nominal_height)
         self.plane_atol_deg = float(plane_atol_deg)
@@ -166,26 +74,26 @@ class LoadGroundPose(BaseTransform):
         self.num_fallbacks = 0
 
     def _validated(self, gp: Any, where: str) -> Dict[str, Any]:
+        who = type(self).__name__
         if not isinstance(gp, dict):
-            raise TypeError(f'LoadGroundPose: ground_pose of {where} is a {type(gp).__name__}')
+            raise TypeError(f'{who}: ground_pose of {where} is a {type(gp).__name__}')
         for key in ('pitch', 'roll', 'height'):
             if key not in gp:
-                raise KeyError(f'LoadGroundPose: ground_pose of {where} has no {key!r}')
+                raise KeyError(f'{who}: ground_pose of {where} has no {key!r}')
             if not _finite_number(gp[key]):
                 raise ValueError(
-                    f'LoadGroundPose: ground_pose[{key!r}] of {where} is {gp[key]!r}, '
-                    'not a finite number'
+                    f'{who}: ground_pose[{key!r}] of {where} is {gp[key]!r}, not a finite number'
                 )
         if gp['height'] <= 0:
             raise ValueError(
-                f'LoadGroundPose: ground_pose height of {where} is {gp["height"]} (must be > 0)'
+                f'{who}: ground_pose height of {where} is {gp["height"]} (must be > 0)'
             )
         out = make_ground_pose(gp['pitch'], gp['roll'], gp['height'], gp.get('source', 'unknown'))
         if gp.get('plane') is not None:
             plane = np.asarray(gp['plane'], dtype=np.float64)
             if plane.shape != (4,) or not np.all(np.isfinite(plane)):
                 raise ValueError(
-                    f'LoadGroundPose: ground_pose plane of {where} must be 4 finite numbers, '
+                    f'{who}: ground_pose plane of {where} must be 4 finite numbers, '
                     f'got {gp["plane"]!r}'
                 )
             p, r, h = plane_to_pose(plane)
@@ -194,7 +102,7 @@ class LoadGroundPose(BaseTransform):
             dh = abs(float(h) - gp['height'])
             if dp > self.plane_atol_deg or dr > self.plane_atol_deg or dh > self.plane_atol_m:
                 raise ValueError(
-                    f'LoadGroundPose: ground_pose of {where} is inconsistent: the plane '
+                    f'{who}: ground_pose of {where} is inconsistent: the plane '
                     f'{plane.tolist()} gives pitch {math.degrees(float(p)):.4f} deg, roll '
                     f'{math.degrees(float(r)):.4f} deg, height {float(h):.4f} m, but the info '
                     f'says {gp["pitch"]}, {gp["roll"]}, {gp["height"]}'
@@ -204,40 +112,135 @@ class LoadGroundPose(BaseTransform):
             out['plane'] = [float(v) for v in plane * (sign / np.linalg.norm(plane[:3]))]
         return out
 
-    def transform(self, results: dict) -> dict:
-        """Load and validate ``results['ground_pose']`` and start the camera bookkeeping.
-
-        Args:
-            results: Result dict from the loading transforms.
-
-        Returns:
-            The same dict with ``ground_pose`` (validated) and the camera entries.
-        """
-        where = _sample_name(results)
+    def _load_pose(self, results: dict) -> Dict[str, Any]:
+        """The validated ``ground_pose`` of ``results``, or the nominal fallback."""
+        where = image_name(results)
         gp = results.get('ground_pose')
-        if gp is None:
-            if self.strict:
-                raise KeyError(
-                    f'LoadGroundPose(strict=True): no ground_pose in the info of {where}; '
-                    'create the infos with the MoGDE converter '
-                    '(tools/dataset_converters/create_kitti_infos.py)'
-                )
-            self.num_fallbacks += 1
-            if self.num_fallbacks == 1:
-                warnings.warn(
-                    f'LoadGroundPose: no ground_pose in the info of {where}; using the nominal '
-                    f'pose (pitch 0, roll 0, height {self.nominal_height} m, '
-                    "source='nominal'). Further fallbacks of this transform are counted in "
-                    'num_fallbacks without a warning.',
-                    stacklevel=2,
-                )
-            results['ground_pose'] = make_ground_pose(0.0, 0.0, self.nominal_height, 'nominal')
-        else:
-            results['ground_pose'] = self._validated(gp, where)
-        ensure_camera_state(results, 'LoadGroundPose')
-        return results
+        if gp is not None:
+            return self._validated(gp, where)
+        who = type(self).__name__
+        if self.strict:
+            raise KeyError(
+                f'{who}(strict=True): no ground_pose in the info of {where}; create the infos '
+                'with the MoGDE converter (tools/dataset_converters/create_kitti_infos.py)'
+            )
+        self.num_fallbacks += 1
+        if self.num_fallbacks == 1:
+            warnings.warn(
+                f'{who}: no ground_pose in the info of {where}; using the nominal pose (pitch '
+                f"0, roll 0, height {self.nominal_height} m, source='nominal'). Further "
+                'fallbacks of this transform are counted in num_fallbacks without a warning.',
+                stacklevel=3,
+            )
+        return make_ground_pose(0.0, 0.0, self.nominal_height, 'nominal')
 
     def __repr__(self) -> str:
         return (
             f'{self.__class__.__name__}(strict={self.strict}, nominal_height={self.nominal_height})'
         )
+
+
+@TRANSFORMS.register_module()
+class LoadGroundPose(_GroundPoseLoading, CameraTrackingTransform):
+    """Put the frame's ground pose into ``results['ground_pose']`` and start the camera state.
+
+    mmdet3d's ``Det3DDataset.parse_data_info`` / ``KittiDataset.parse_data_info`` (also with
+    ``load_type='fov_image_based'``) return the info dict itself with paths made absolute, so a
+    top-level ``ground_pose`` key written by the converter reaches the pipeline unchanged; no
+    dataset subclass is needed. This transform validates it (:class:`_GroundPoseLoading`) and
+    starts the per-sample camera bookkeeping (``input_cam2img``, ``img_warp``,
+    ``cam_rotation``; see :mod:`.camera_state`), so it must come right after the loading
+    transforms and before any geometric transform.
+
+    Required keys: ``img``, ``cam2img`` (``LoadImageFromFileMono3D``). Added keys:
+    ``ground_pose``, ``input_cam2img``, ``img_warp``, ``cam_rotation``.
+
+    Args: those of :class:`_GroundPoseLoading` (``strict``, ``nominal_height``,
+    ``plane_atol_deg``, ``plane_atol_m``).
+    """
+
+    def apply_camera_change(self, results: dict) -> dict:
+        """Load and validate ``results['ground_pose']`` (the camera is not changed).
+
+        Args:
+            results: Result dict from the loading transforms, with the camera entries.
+
+        Returns:
+            The same dict with ``ground_pose`` (validated).
+        """
+        results['ground_pose'] = self._load_pose(results)
+        return results
+
+
+#: records of stock transforms that move the 3D scene other than by the horizontal flip
+_SCENE_MOVES = ('pcd_rotation', 'pcd_trans', 'pcd_scale_factor')
+
+
+@TRANSFORMS.register_module()
+class LoadStockGroundPose(_GroundPoseLoading, BaseTransform):
+    """The frame's ground pose in a pipeline of stock mmdet3d transforms, put last.
+
+    Stock transforms leave the info's ``ground_pose`` untouched, and of those that mono3D
+    pipelines use only ``RandomFlip3D`` changes the 3D scene: it mirrors the 3D labels
+    (``pcd_horizontal_flip``) with the image (``flip``). This transform, placed after them
+    (right before packing), validates the info's pose like :class:`LoadGroundPose` and applies
+    that mirror (``flip_ground_pose``: roll -> -roll). Resizes, crops and affine warps move
+    pixels only.
+
+    Required keys: the info's ``ground_pose`` (or the fallback of
+    :class:`_GroundPoseLoading`). Modified key: ``ground_pose``.
+
+    Args: those of :class:`_GroundPoseLoading`.
+
+    Raises (per sample): ``ValueError`` when the image and the 3D labels were not flipped
+    together; ``NotImplementedError`` for a BEV vertical flip or a recorded 3D rotation /
+    translation / scaling (``GlobalRotScaleTrans``); ``RuntimeError`` when a MoGDE transform
+    ran (use :class:`LoadGroundPose` there).
+    """
+
+    def transform(self, results: dict) -> dict:
+        """Load the pose and mirror it if the stock flip mirrored the scene.
+
+        Args:
+            results: The results after the stock geometric transforms.
+
+        Returns:
+            The same dict with ``ground_pose`` of the image the network sees.
+        """
+        where = image_name(results)
+        who = type(self).__name__
+        tracked = [key for key in CAMERA_KEYS if key in results]
+        if tracked:
+            raise RuntimeError(
+                f'{who}: {where} went through MoGDE transforms ({", ".join(tracked)} in the '
+                'results), which keep ground_pose themselves: use LoadGroundPose first instead'
+            )
+        if results.get('pcd_vertical_flip', False):
+            raise NotImplementedError(f'{who}: a BEV vertical flip of {where} has no image flip')
+        for key in _SCENE_MOVES:
+            value = results.get(key)
+            if value is not None and not _is_identity(key, value):
+                raise NotImplementedError(
+                    f'{who}: {where} has {key} (GlobalRotScaleTrans), a 3D change the ground '
+                    'pose is not moved by here'
+                )
+        mirrored = bool(results.get('pcd_horizontal_flip', False))
+        if bool(results.get('flip', False)) != mirrored:
+            raise ValueError(
+                f'{who}: {where} has flip={results.get("flip")} but pcd_horizontal_flip='
+                f'{mirrored}: the image and the 3D labels must be flipped together '
+                '(RandomFlip3D with sync_2d=True)'
+            )
+        pose = self._load_pose(results)
+        results['ground_pose'] = flip_ground_pose(pose) if mirrored else pose
+        return results
+
+
+def _is_identity(key: str, value: Any) -> bool:
+    """Whether a recorded 3D rotation / translation / scale factor changes nothing."""
+    v = np.asarray(value, dtype=np.float64)
+    if key == 'pcd_rotation':
+        return v.shape[-2:] == v.shape[-1:] * 2 and np.allclose(v, np.eye(v.shape[-1]))
+    if key == 'pcd_scale_factor':
+        return bool(np.allclose(v, 1.0))
+    return bool(np.allclose(v, 0.0))

@@ -32,16 +32,15 @@ from mogde_plugin.geometry.camera import (
     flip_intrinsics,
     scale_intrinsics,
 )
-
-from .camera_state import (
-    _sample_name,
-    commit_camera_state,
+from mogde_plugin.structures.camera import (
     compose_projection,
-    ensure_camera_state,
+    image_name,
     split_projection,
     write_cam2img,
 )
-from .ground_pose import flip_ground_pose
+from mogde_plugin.structures.ground_pose import flip_ground_pose
+
+from .camera_state import CameraTrackingTransform
 
 __all__ = ['MoGDEAffineResize', 'MoGDERandomFlip3D', 'MoGDEResize3D', 'MoGDERandomResize3D']
 
@@ -87,7 +86,7 @@ def _map_u(results: dict, T: np.ndarray) -> None:
 
 
 @TRANSFORMS.register_module()
-class MoGDEAffineResize(AffineResize):
+class MoGDEAffineResize(CameraTrackingTransform, AffineResize):
     """``AffineResize`` that also updates ``input_cam2img`` and ``img_warp``.
 
     The network sees the ``img_scale`` image warped by the affine ``T`` that AffineResize
@@ -100,9 +99,8 @@ class MoGDEAffineResize(AffineResize):
     Arguments: those of ``AffineResize``.
     """
 
-    def transform(self, results: dict) -> dict:
+    def apply_camera_change(self, results: dict) -> dict:
         """Run AffineResize and update the camera entries."""
-        ensure_camera_state(results, type(self).__name__)
         if 'center' in results:
             center, size = results['center'], results['size']
         else:
@@ -110,14 +108,13 @@ class MoGDEAffineResize(AffineResize):
             center = np.array([width / 2, height / 2], dtype=np.float32)
             size = np.array([width, height], dtype=np.float32)
         T = self._get_transform_matrix(center, size, self.img_scale).astype(np.float64)
-        results = super().transform(results)
+        results = self.stock_transform(results)
         apply_image_affine(results, T)
-        commit_camera_state(results)
         return results
 
 
 @TRANSFORMS.register_module()
-class MoGDERandomFlip3D(RandomFlip3D):
+class MoGDERandomFlip3D(CameraTrackingTransform, RandomFlip3D):
     """``RandomFlip3D`` that also updates ``input_cam2img``, ``img_warp`` and ``ground_pose``.
 
     On a horizontal flip of an image of width W the 3D labels are mirrored ``x -> -x`` (stock),
@@ -135,20 +132,17 @@ class MoGDERandomFlip3D(RandomFlip3D):
         super().__init__(**kwargs)
         self.pixel_exact = pixel_exact
 
-    def transform(self, input_dict: dict) -> dict:
+    def apply_camera_change(self, results: dict) -> dict:
         """Run RandomFlip3D and update the camera entries and the ground pose."""
-        results = input_dict
-        ensure_camera_state(results, type(self).__name__)
         width = results['img'].shape[1]
         cam2img_before = np.asarray(results['cam2img'], dtype=np.float64).copy()
-        results = super().transform(results)
+        results = self.stock_transform(results)
         if results.get('pcd_vertical_flip', False):
             raise NotImplementedError(
                 f'MoGDERandomFlip3D: a vertical (BEV) flip has no image counterpart '
-                f'({_sample_name(results)}); set flip_ratio_bev_vertical=0'
+                f'({image_name(results)}); set flip_ratio_bev_vertical=0'
             )
         if not results.get('flip', False):
-            commit_camera_state(results)
             return results
         if results.get('flip_direction') != 'horizontal' or not results.get(
             'pcd_horizontal_flip', False
@@ -156,7 +150,7 @@ class MoGDERandomFlip3D(RandomFlip3D):
             raise NotImplementedError(
                 f'MoGDERandomFlip3D: only a horizontal image flip synchronised with the 3D '
                 f'flip (sync_2d=True) is supported, got flip_direction='
-                f'{results.get("flip_direction")!r} in {_sample_name(results)}'
+                f'{results.get("flip_direction")!r} in {image_name(results)}'
             )
         M = np.asarray(MIRROR_X)
         P = results['input_cam2img']
@@ -172,17 +166,19 @@ class MoGDERandomFlip3D(RandomFlip3D):
             write_cam2img(results, exact)
             # stock: u' = W - u; pixel centres: u' = W - 1 - u
             _map_u(results, np.array([[1.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]))
-        commit_camera_state(results)
         return results
 
 
-class _ResizeTracking:
-    """Shared update of the two resize transforms (a mixin; runs after the stock resize)."""
+class _ResizeTracking(CameraTrackingTransform):
+    """Shared camera change of the two resize transforms (listed before the stock resize)."""
 
     pixel_exact: bool
 
-    def _track(self, results: dict, shape_before: tuple, cam2img_before: np.ndarray) -> None:
-        h0, w0 = shape_before
+    def apply_camera_change(self, results: dict) -> dict:
+        """Run the stock resize and update the camera entries."""
+        h0, w0 = results['img'].shape[:2]
+        cam2img_before = np.asarray(results['cam2img'], dtype=np.float64).copy()
+        results = self.stock_transform(results)
         h1, w1 = results['img'].shape[:2]
         sx, sy = w1 / w0, h1 / h0
         if 'scale_factor' in results and not np.allclose(
@@ -190,7 +186,7 @@ class _ResizeTracking:
         ):
             raise RuntimeError(
                 f'{type(self).__name__}: scale_factor {results["scale_factor"]} does not match '
-                f'the image sizes {w0}x{h0} -> {w1}x{h1} in {_sample_name(results)}'
+                f'the image sizes {w0}x{h0} -> {w1}x{h1} in {image_name(results)}'
             )
         T = _scale_pixel_map(sx, sy)
         apply_image_affine(results, T)
@@ -205,7 +201,7 @@ class _ResizeTracking:
                 bb = results['gt_bboxes']
                 bb[:, [0, 2]] = bb[:, [0, 2]].clip(0, w1 - 1)
                 bb[:, [1, 3]] = bb[:, [1, 3]].clip(0, h1 - 1)
-        commit_camera_state(results)
+        return results
 
 
 @TRANSFORMS.register_module()
@@ -227,15 +223,6 @@ class MoGDEResize3D(_ResizeTracking, Resize3D):
         super().__init__(**kwargs)
         self.pixel_exact = pixel_exact
 
-    def transform(self, results: dict) -> dict:
-        """Run Resize3D and update the camera entries."""
-        ensure_camera_state(results, type(self).__name__)
-        shape = tuple(results['img'].shape[:2])
-        cam2img = np.asarray(results['cam2img'], dtype=np.float64).copy()
-        results = super().transform(results)
-        self._track(results, shape, cam2img)
-        return results
-
 
 @TRANSFORMS.register_module()
 class MoGDERandomResize3D(_ResizeTracking, RandomResize3D):
@@ -251,12 +238,3 @@ class MoGDERandomResize3D(_ResizeTracking, RandomResize3D):
     def __init__(self, pixel_exact: bool = True, **kwargs) -> None:
         super().__init__(**kwargs)
         self.pixel_exact = pixel_exact
-
-    def transform(self, results: dict) -> dict:
-        """Run RandomResize3D and update the camera entries."""
-        ensure_camera_state(results, type(self).__name__)
-        shape = tuple(results['img'].shape[:2])
-        cam2img = np.asarray(results['cam2img'], dtype=np.float64).copy()
-        results = super().transform(results)
-        self._track(results, shape, cam2img)
-        return results

@@ -1,8 +1,6 @@
-"""mogde_plugin.models.dense_heads."""
+"""mogde_plugin.models.dense_heads: the camera pose head of the GDE (the detection heads live in
+their cores, :mod:`mogde_plugin.models.cores`)."""
 
 from .camera_pose_head import MoGDECameraPoseHead
-from .gupnet_head import MoGDEGUPNetHead
-from .m3drpn_head import MoGDEM3DRPNHead
-from .monopair_head import MoGDEMonoPairHead
 
-__all__ = ['MoGDECameraPoseHead', 'MoGDEGUPNetHead', 'MoGDEM3DRPNHead', 'MoGDEMonoPairHead']
+__all__ = ['MoGDECameraPoseHead']

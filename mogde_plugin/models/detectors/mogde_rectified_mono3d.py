@@ -23,11 +23,13 @@ from mmdet3d.utils import ConfigType, OptConfigType, OptMultiConfig
 from mmengine.structures import InstanceData
 from torch import Tensor
 
-from mogde_plugin.datasets.transforms.camera_pose import RandomCameraPose
-from mogde_plugin.datasets.transforms.camera_state import split_projection
-from mogde_plugin.evaluation.kitti_metric import undo_camera_rotation
-from mogde_plugin.geometry.camera import rotation_homography
 from mogde_plugin.geometry.rectify import rectify_image
+from mogde_plugin.structures.boxes import (
+    BBOX_MODES,
+    move_instances_with_camera,
+    undo_camera_rotation,
+)
+from mogde_plugin.structures.camera import image_name, network_input_cam2img, split_projection
 
 from .mogde_mono3d import MoGDEMono3D
 
@@ -54,14 +56,16 @@ class MoGDERectifiedMono3D(MoGDEMono3D):
     roll = 0) at the same place would take; backbone + neck + head run on that image.
 
     - Training: the ground truth is moved into the level camera exactly as
-      ``RandomCameraPose`` moves labels (3D boxes rotated about the camera centre, centres and
-      depths re-projected, 2D boxes moved as the projected 3D boxes; instances whose new 3D
-      centre projects outside the input image, or behind the camera, are dropped, as
-      ``AffineResize`` and ``RandomCameraPose`` drop them), so the head is supervised on the
-      image it sees. The pose loss trains the pose head against the input image's ground pose.
-    - Prediction: the head's boxes (level camera) are rotated back by ``R^T`` with the metric's
-      :func:`undo_camera_rotation`, so they come out in the input image's camera frame, the
-      frame ``MoGDEKittiMetric`` expects (it then undoes any test-time ``RandomCameraPose``).
+      ``RandomCameraPose`` moves labels (:func:`move_instances_with_camera`: 3D boxes rotated
+      about the camera centre, centres and depths re-projected, 2D boxes moved as the
+      projected 3D boxes; instances whose new 3D centre projects outside the input image, or
+      behind the camera, are dropped, as ``AffineResize`` and ``RandomCameraPose`` drop them),
+      so the head is supervised on the image it sees. The pose loss trains the pose head
+      against the input image's ground pose.
+    - Prediction: the head's boxes (level camera) are rotated back by ``R^T`` with
+      :func:`undo_camera_rotation` (the metric's own undo), so they come out in the input
+      image's camera frame, the frame ``MoGDEKittiMetric`` expects (it then undoes any
+      test-time ``RandomCameraPose``).
 
     Args:
         backbone, bbox_head, neck, train_cfg, test_cfg, data_preprocessor, init_cfg: as in
@@ -113,8 +117,12 @@ class MoGDERectifiedMono3D(MoGDEMono3D):
             data_preprocessor=data_preprocessor,
             init_cfg=init_cfg,
         )
+        if bbox_mode not in BBOX_MODES:
+            raise ValueError(
+                f'MoGDERectifiedMono3D: bbox_mode must be one of {BBOX_MODES}, got {bbox_mode!r}'
+            )
         self.detach_pose = bool(detach_pose)
-        self._label_mover = RandomCameraPose(pitch=0.0, roll=0.0, bbox_mode=bbox_mode)
+        self.bbox_mode = bbox_mode
 
     def _black(self) -> Tensor | float:
         """A black pixel after the data preprocessor's normalisation (the warp's fill)."""
@@ -147,7 +155,7 @@ class MoGDERectifiedMono3D(MoGDEMono3D):
 
         Args:
             data_sample: a training sample (``gt_instances_3d``, ``gt_instances``, metas with
-                ``input_cam2img`` and ``img_shape``).
+                the network-input camera (:func:`network_input_cam2img`) and ``img_shape``).
             R: ``(3, 3)`` camera rotation (old camera -> level camera).
 
         Returns:
@@ -158,8 +166,8 @@ class MoGDERectifiedMono3D(MoGDEMono3D):
             ValueError: a per-instance field this move does not know (it could not follow).
         """
         meta = data_sample.metainfo
-        name = repr(meta.get('img_path', meta.get('sample_idx', 'a data sample')))
-        K, t = split_projection(meta['input_cam2img'])
+        name = image_name(meta)
+        K, t = split_projection(network_input_cam2img(meta))
         R = R.detach().to(torch.float64).cpu().numpy()
         height, width = meta['img_shape'][:2]
         groups = {}
@@ -187,8 +195,9 @@ class MoGDERectifiedMono3D(MoGDEMono3D):
                     like[key] = value
                     results[key] = value.detach().cpu().numpy()
         # RandomCameraPose's label move; it drops instances from every array together
-        H = rotation_homography(K, R)
-        self._label_mover.move_instances(results, K, t, R, H, width, height)
+        move_instances_with_camera(
+            results, K, t, R, width, height, self.bbox_mode, who=type(self).__name__
+        )
         if 'centers_2d' in results:
             c = np.asarray(results['centers_2d'], dtype=np.float64)
             inside = (c[:, 0] > 0) & (c[:, 0] < width) & (c[:, 1] > 0) & (c[:, 1] < height)
@@ -219,7 +228,7 @@ class MoGDERectifiedMono3D(MoGDEMono3D):
     def unlevel_predictions(self, instances: InstanceData, R: Tensor, meta: dict) -> InstanceData:
         """Head predictions made in the level camera ``R``, in the input image's camera.
 
-        Uses the metric's :func:`undo_camera_rotation` (3D boxes by ``R^T`` about the camera
+        Uses :func:`undo_camera_rotation`, as the metric does (3D boxes by ``R^T`` about the camera
         centre; 2D boxes, if any, by ``K R^T K^-1`` in ``cam2img`` pixels).
 
         Args:
@@ -239,7 +248,7 @@ class MoGDERectifiedMono3D(MoGDEMono3D):
             sample['pred_instances_3d'] = dict(bboxes_3d=instances.bboxes_3d)
         if 'bboxes' in instances:
             sample['pred_instances'] = dict(bboxes=instances.bboxes)
-        undo_camera_rotation(sample)
+        undo_camera_rotation(sample, who=type(self).__name__)
         if 'bboxes_3d' in instances:
             instances.bboxes_3d = sample['pred_instances_3d']['bboxes_3d']
         if 'bboxes' in instances:

@@ -4,7 +4,7 @@
 the virtual scene is built with (predicted, ground truth or nominal), and renders the ground
 depth every feature cell sees, encoded as the paper's virtual-stereo disparity
 (``mogde_plugin.geometry.ground_disparity_map``) in the coordinates of the image the network
-actually sees: the intrinsics are the metas' ``input_cam2img`` and the cell ``(i, j)`` of a
+actually sees: the intrinsics are that image's (below) and the cell ``(i, j)`` of a
 stride-s map is centred at input pixel ``(s j + (s - 1) / 2, s i + (s - 1) / 2)``. The map
 handed to the fusion (``ground_depth``) is that disparity divided by the input image's f_y
 (``ground_disparity_encoding``: ``B / z`` for ``b = 0``), so that a detector trained at one
@@ -12,23 +12,27 @@ input resolution and its copy at another see the same values (docs/ground_depth.
 
 Metas read (``batch_input_metas``, one dict per image, from ``data_samples.metainfo``):
 
-* ``input_cam2img`` (3x3, 3x4 or 4x4): intrinsics after all augmentation. Missing:
-  ``KeyError`` by default. Plain ``cam2img`` is NOT used silently, because pipelines that warp
-  the image without updating it (SMOKE's ``AffineResize`` keeps the original K and stores the
-  warp in ``trans_mat``) would give a wrong ground depth map with no visible error; set
-  ``allow_cam2img_fallback=True`` to accept ``cam2img`` (with a one-time warning) for pipelines
-  where it is known to be right (e.g. only ``Resize3D`` / ``RandomFlip3D``).
+* the intrinsics of the network's input image, by the package's one rule
+  (:func:`mogde_plugin.structures.camera.network_input_intrinsics`: ``input_cam2img``, else
+  ``cam2img`` when no transform moved the pixels, else derived from the records of mmdet3d's
+  stock transforms, with ``stride`` as the ``down_ratio`` of a stock AffineResize's
+  ``trans_mat``; otherwise a ``KeyError`` naming the image);
 * ``ground_pose``: ``dict(pitch=deg, roll=deg, height=m, plane=[4], source=str)`` after
-  augmentation; needed for the loss and for ``pose_source='gt'`` / ``height_source='gt'``.
-  The pose is read from ``pitch`` / ``roll`` / ``height`` (``plane`` is not used).
+  augmentation; needed for the pose loss (whenever there is a pose head) and for
+  ``pose_source='gt'`` / ``height_source='gt'`` (``needs_ground_pose``). ``LoadGroundPose``
+  (MoGDE pipelines) or ``MoGDEGroundPoseHook`` (any pipeline) puts it there. The pose is read
+  from ``pitch`` / ``roll`` / ``height`` (``plane`` is not used).
 * ``batch_input_shape`` (optional): checked against the feature size and ``stride``.
 * ``img_path`` / ``sample_idx`` (optional): name the image in error messages.
+
+:meth:`MoGDEGroundDepthEstimator.ground_from_features` is the tensor part (features and
+intrinsics in, pose and map out) that :meth:`~MoGDEGroundDepthEstimator.forward` and the ONNX
+export both run.
 """
 
 from __future__ import annotations
 
 import math
-import warnings
 from types import MappingProxyType
 from typing import Any, Mapping, Optional, Sequence
 
@@ -45,103 +49,14 @@ from mogde_plugin.geometry import (
     pose_to_rotation,
 )
 from mogde_plugin.geometry.ground_depth import ground_disparity_encoding
+from mogde_plugin.structures.camera import image_name, network_input_intrinsics
 
-__all__ = [
-    'MoGDEGroundDepthEstimator',
-    'image_name',
-    'parse_input_cam2img',
-    'parse_ground_poses',
-]
+__all__ = ['MoGDEGroundDepthEstimator', 'parse_ground_poses']
 
 POSE_SOURCES = ('predicted', 'gt', 'nominal')
 HEIGHT_SOURCES = ('fixed', 'gt', 'predicted')
 
-_warned_cam2img_fallback = False
 _DEFAULT_POSE_HEAD = MappingProxyType(dict(type='MoGDECameraPoseHead'))
-
-
-def image_name(meta: dict, index: int) -> str:
-    """How an image is named in error messages: its path, else its sample index, else position.
-
-    Args:
-        meta: the image's meta dict.
-        index: position of the image in the batch.
-
-    Returns:
-        e.g. ``"image 'data/kitti/training/image_2/000007.png' (batch index 1)"``.
-    """
-    for key in ('img_path', 'sample_idx'):
-        if meta.get(key) is not None:
-            return f'image {meta[key]!r} (batch index {index})'
-    return f'image at batch index {index}'
-
-
-def parse_input_cam2img(
-    batch_input_metas: Sequence[dict],
-    allow_cam2img_fallback: bool = False,
-    dtype: torch.dtype = torch.float32,
-    device: torch.device | str | None = None,
-) -> Tensor:
-    """The 3x3 intrinsics of the network's input image, one per image, validated.
-
-    Args:
-        batch_input_metas: one meta dict per image.
-        allow_cam2img_fallback: accept ``cam2img`` where ``input_cam2img`` is missing (warns
-            once); see the module docstring for why this is off by default.
-        dtype: result dtype.
-        device: result device.
-
-    Returns:
-        K: ``(B, 3, 3)``.
-
-    Raises:
-        KeyError: an image has no ``input_cam2img`` (and no allowed fallback).
-        ValueError: an intrinsics matrix is not 3x3 / 3x4 / 4x4, not finite, has a non-positive
-            focal length or a last row other than ``(0, 0, 1)``.
-    """
-    global _warned_cam2img_fallback
-    mats = []
-    for i, meta in enumerate(batch_input_metas):
-        name = image_name(meta, i)
-        if 'input_cam2img' in meta:
-            key = 'input_cam2img'
-        elif allow_cam2img_fallback and 'cam2img' in meta:
-            key = 'cam2img'
-            if not _warned_cam2img_fallback:
-                warnings.warn(
-                    "MoGDE GDE: metas have no 'input_cam2img'; using 'cam2img' instead "
-                    '(allow_cam2img_fallback=True). This is only right if every image '
-                    'transform of the pipeline updates cam2img.',
-                    stacklevel=2,
-                )
-                _warned_cam2img_fallback = True
-        else:
-            raise KeyError(
-                f"MoGDE GDE: {name} has no 'input_cam2img' in its metainfo (the intrinsics of "
-                'the image the network sees, after augmentation). Add the transform that '
-                "records it to the pipeline and 'input_cam2img' to Pack3DDetInputs' meta_keys, "
-                'or set allow_cam2img_fallback=True if cam2img is known to be right.'
-            )
-        K = np.asarray(meta[key], dtype=np.float64)
-        if K.ndim != 2 or K.shape not in ((3, 3), (3, 4), (4, 4)):
-            raise ValueError(
-                f"MoGDE GDE: {name}: '{key}' has shape {K.shape}, expected 3x3 / 3x4 / 4x4"
-            )
-        K = K[:3, :3]
-        if not np.all(np.isfinite(K)):
-            raise ValueError(f"MoGDE GDE: {name}: '{key}' is not finite: {K.tolist()}")
-        if K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise ValueError(
-                f"MoGDE GDE: {name}: '{key}' has a non-positive focal length: {K.tolist()}"
-            )
-        if not np.allclose(K[2], (0.0, 0.0, 1.0), atol=1e-6):
-            raise ValueError(
-                f"MoGDE GDE: {name}: '{key}' has last row {K[2].tolist()}, expected (0, 0, 1)"
-            )
-        mats.append(K)
-    if not mats:
-        raise ValueError('MoGDE GDE: empty batch_input_metas')
-    return torch.as_tensor(np.stack(mats), dtype=dtype, device=device)
 
 
 def parse_ground_poses(
@@ -172,8 +87,10 @@ def parse_ground_poses(
         if pose is None:
             raise KeyError(
                 f"MoGDE GDE: {name} has no 'ground_pose' in its metainfo; the pose loss and "
-                "pose_source/height_source='gt' need it (load it in the pipeline and add "
-                "'ground_pose' to Pack3DDetInputs' meta_keys)."
+                "pose_source/height_source='gt' need it: add custom_hooks = "
+                "[dict(type='MoGDEGroundPoseHook')] to the config (it loads the labels of the "
+                "info files into any pipeline), or use pose_source='nominal' without a pose "
+                'head, which needs no labels.'
             )
         vals = []
         for key in ('pitch', 'roll', 'height'):
@@ -202,13 +119,22 @@ def parse_ground_poses(
 class MoGDEGroundDepthEstimator(BaseModule):
     """The GDE "neck": pose head + virtual scene -> per-cell ground depth (disparity) map.
 
+    With no arguments but ``in_channels`` and ``stride`` (which :class:`MoGDEMono3D` fills in
+    from its feature level) this is the paper's GDE: predicted pitch and roll, the fixed camera
+    height 1.65 m, KITTI's virtual-stereo baseline.
+
     Args:
-        pose_head: config of the pose head (``MoGDECameraPoseHead``). May be ``None`` when
-            ``pose_source`` is ``'gt'`` or ``'nominal'`` (no head is built or trained). With a
-            head and ``pose_source`` ``'gt'`` / ``'nominal'``, the head still runs and is
-            trained by :meth:`loss` (its prediction is reported as ``head_out``) but the map does
-            not use it: the oracle / fixed-pose ablations then still measure pose accuracy.
-        stride: input pixels per feature cell (4 for DLA-34 + DLAUp / DLANeck).
+        pose_head: config of the pose head (``MoGDECameraPoseHead``). Default: that head with
+            its defaults (``in_channels`` from ``in_channels``) when ``pose_source`` or
+            ``height_source`` is ``'predicted'``, no head otherwise. ``None``: no head (only
+            with ``pose_source`` ``'gt'`` or ``'nominal'``). With a head given and
+            ``pose_source`` ``'gt'`` / ``'nominal'``, the head still runs and is trained by
+            :meth:`loss` (its prediction is reported as ``head_out``) but the map does not use
+            it: the oracle / fixed-pose ablations then still measure pose accuracy.
+        in_channels: channels of the features; sets the pose head's ``in_channels`` when its
+            config has none (None: the head's own default).
+        stride: input pixels per feature cell (4 for DLA-34 + DLAUp / DLANeck); also the
+            ``down_ratio`` the camera reader assumes for a stock AffineResize's ``trans_mat``.
         pose_source: ``'predicted'`` (the paper), ``'gt'`` (oracle ablation: the metas'
             ``ground_pose``) or ``'nominal'`` (zero pitch and roll, i.e. the paper's eq. 3).
         height_source: camera height EL of the virtual scene: ``'fixed'`` (``cam_height``, the
@@ -222,7 +148,6 @@ class MoGDEGroundDepthEstimator(BaseModule):
         cam_height: the fixed camera height EL, metres (KITTI: 1.65).
         detach_pose: stop the gradient of the ground depth map into the pose head (the head is
             then trained by the pose loss only). Default False: end to end, as in the paper.
-        allow_cam2img_fallback: see the module docstring.
         ignore_pose_sources: ``ground_pose['source']`` values whose images get weight 0 in the
             pose loss (e.g. the label source of frames where only the nominal pose was
             available). Default: none.
@@ -232,6 +157,7 @@ class MoGDEGroundDepthEstimator(BaseModule):
     def __init__(
         self,
         pose_head: Optional[Mapping] = _DEFAULT_POSE_HEAD,
+        in_channels: Optional[int] = None,
         stride: int = 4,
         pose_source: str = 'predicted',
         height_source: str = 'fixed',
@@ -239,7 +165,6 @@ class MoGDEGroundDepthEstimator(BaseModule):
         b: float = DEFAULT_SOFTENING,
         cam_height: float = 1.65,
         detach_pose: bool = False,
-        allow_cam2img_fallback: bool = False,
         ignore_pose_sources: Sequence[str] = (),
         init_cfg: Optional[dict | list] = None,
     ) -> None:
@@ -252,8 +177,19 @@ class MoGDEGroundDepthEstimator(BaseModule):
             raise ValueError(
                 f'MoGDE GDE: height_source must be one of {HEIGHT_SOURCES}, got {height_source!r}'
             )
-        if pose_head is None and (pose_source == 'predicted' or height_source == 'predicted'):
+        predicted = 'predicted' in (pose_source, height_source)
+        if pose_head is _DEFAULT_POSE_HEAD:
+            pose_head = _DEFAULT_POSE_HEAD if predicted else None
+        if pose_head is None and predicted:
             raise ValueError("MoGDE GDE: pose_source/height_source='predicted' needs a pose_head")
+        if pose_head is not None and in_channels is not None:
+            given = pose_head.get('in_channels')
+            if given is not None and given != in_channels:
+                raise ValueError(
+                    f'MoGDE GDE: pose_head.in_channels {given} != in_channels {in_channels} '
+                    '(the channels of the features)'
+                )
+            pose_head = dict(pose_head, in_channels=in_channels)
         if stride <= 0 or cam_height <= 0 or baseline <= 0:
             raise ValueError(
                 f'MoGDE GDE: stride, cam_height and baseline must be > 0, got {stride}, '
@@ -271,8 +207,13 @@ class MoGDEGroundDepthEstimator(BaseModule):
         self.b = float(b)
         self.cam_height = float(cam_height)
         self.detach_pose = bool(detach_pose)
-        self.allow_cam2img_fallback = bool(allow_cam2img_fallback)
         self.ignore_pose_sources = tuple(ignore_pose_sources)
+
+    def needs_ground_pose(self, training: bool) -> bool:
+        """Whether the metas must carry ``ground_pose``: for the pose loss when training with
+        a pose head, and for a ``'gt'`` pose or height source."""
+        gt = self.pose_source == 'gt' or self.height_source == 'gt'
+        return gt or (training and self.pose_head is not None)
 
     def _check_stride(self, batch_input_metas: Sequence[dict], h: int, w: int) -> None:
         shape = batch_input_metas[0].get('batch_input_shape')
@@ -322,31 +263,61 @@ class MoGDEGroundDepthEstimator(BaseModule):
         # KITTI camera (5.2e5) overflows float16.
         dtype = torch.float64 if feats.dtype == torch.float64 else torch.float32
         device = feats.device
-        K = parse_input_cam2img(batch_input_metas, self.allow_cam2img_fallback, dtype, device)
-
-        head_out = self.pose_head(feats, K, self.stride) if self.pose_head is not None else None
+        K = network_input_intrinsics(batch_input_metas, dtype, device, down_ratio=self.stride)
         need_gt = self.pose_source == 'gt' or self.height_source == 'gt'
         gt = parse_ground_poses(batch_input_metas, dtype, device) if need_gt else None
-
+        out = self.ground_from_features(feats, K, gt)
         if self.pose_source == 'predicted':
-            pitch, roll = head_out['pitch'], head_out['roll']
-            bad = ~(torch.isfinite(pitch) & torch.isfinite(roll))
+            bad = ~(torch.isfinite(out['pitch']) & torch.isfinite(out['roll']))
             if bool(bad.any()):
                 names = [image_name(batch_input_metas[i], i) for i in bad.nonzero()[:, 0].tolist()]
                 raise FloatingPointError(
                     f'MoGDE GDE: the pose head predicted a non-finite pose for {names} '
                     '(diverged training? check the learning rate and the input features)'
                 )
+        return dict(out, cam2img=K, pose_source=self.pose_source)
+
+    def ground_from_features(
+        self, feats: Tensor, K: Tensor, gt_pose: Optional[Mapping[str, Tensor]] = None
+    ) -> dict[str, Any]:
+        """Pose and ground depth map from the features and the intrinsics, tensors only.
+
+        The part of :meth:`forward` after the metas are read; the ONNX export traces it.
+
+        Args:
+            feats: ``(B, C, h, w)`` image features at ``stride``.
+            K: ``(B, 3, 3)`` intrinsics of the network's input image, in the dtype of the
+                geometry (float32, or float64 for float64 features).
+            gt_pose: ground-truth ``pitch``, ``roll`` ``(B,)`` (radians) and ``height``
+                ``(B,)`` (metres), as :func:`parse_ground_poses` gives them; read only, and
+                then required, when ``pose_source`` or ``height_source`` is ``'gt'``.
+
+        Returns:
+            dict with ``ground_depth`` ``(B, 1, h, w)`` (see :meth:`forward`), ``pitch``,
+            ``roll`` ``(B,)`` degrees, ``rotation`` ``(B, 3, 3)``, ``normal`` ``(B, 3)``,
+            ``cam_height`` ``(B,)`` metres (the pose the map was built with) and ``head_out``
+            (the pose head's output dict, or ``None`` without a head).
+
+        Raises:
+            ValueError: a ``'gt'`` source without ``gt_pose``.
+        """
+        if gt_pose is None and (self.pose_source == 'gt' or self.height_source == 'gt'):
+            raise ValueError(
+                "MoGDE GDE: pose_source/height_source='gt' needs the ground-truth pose (gt_pose)"
+            )
+        bsz, _, h, w = feats.shape
+        head_out = self.pose_head(feats, K, self.stride) if self.pose_head is not None else None
+        if self.pose_source == 'predicted':
+            pitch, roll = head_out['pitch'], head_out['roll']
         elif self.pose_source == 'gt':
-            pitch, roll = gt['pitch'], gt['roll']
+            pitch, roll = gt_pose['pitch'], gt_pose['roll']
         else:
-            pitch = torch.zeros(bsz, dtype=dtype, device=device)
-            roll = torch.zeros(bsz, dtype=dtype, device=device)
+            pitch, roll = K.new_zeros(bsz), K.new_zeros(bsz)
 
         if self.height_source == 'fixed':
-            height = torch.full((bsz,), self.cam_height, dtype=dtype, device=device)
+            height = K.new_full((bsz,), self.cam_height)
         elif self.height_source == 'gt':
-            height = gt['height']
+            height = gt_pose['height']
         else:
             height = head_out['height']
 
@@ -363,8 +334,6 @@ class MoGDEGroundDepthEstimator(BaseModule):
             rotation=pose_to_rotation(pitch, roll),
             normal=normal,
             cam_height=height,
-            cam2img=K,
-            pose_source=self.pose_source,
             head_out=head_out,
         )
 

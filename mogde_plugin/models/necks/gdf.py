@@ -27,7 +27,7 @@ Structure (paper Sec. "Ground Depth Fusion"; its architecture figure is not in t
   training. (Gradients still reach ``proj`` at step 0, and everything else from step 1 on.)
 
 Tokens stay channel-last and contiguous ``(B, h, w, D)`` from the input projection to the output
-projection. The defaults and what they cost are in docs/benchmarks.md.
+projection. The defaults and what they cost are in docs/reports/benchmarks_gdf.md.
 """
 
 from __future__ import annotations

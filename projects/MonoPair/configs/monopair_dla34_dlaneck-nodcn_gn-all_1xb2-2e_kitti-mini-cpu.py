@@ -1,6 +1,6 @@
 # The MonoPair-style baseline shrunk for a CPU run on the embedded KITTI frames
 # (demo/data/kitti): DLANeck without deformable convolution (DCN's CPU kernel is ~10x slower,
-# DESIGN.md §6), 320x96 input, random init, batch 2, 2 epochs (configs/_base_/kitti-mini-cpu.py).
+# docs/stack.md), 320x96 input, random init, batch 2, 2 epochs (configs/_base_/kitti-mini-cpu.py).
 # Same pipelines as the full config otherwise; the +MoGDE twin inherits this file.
 _base_ = [
     './monopair_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d.py',

@@ -1,5 +1,5 @@
 # The SMOKE baseline shrunk for a CPU run on the embedded KITTI frames (demo/data/kitti):
-# DLANeck without deformable convolution (DCN's CPU kernel is ~10x slower, DESIGN.md §6), 320x96
+# DLANeck without deformable convolution (DCN's CPU kernel is ~10x slower, docs/stack.md), 320x96
 # input, random init, batch 2, 2 epochs (configs/_base_/kitti-mini-cpu.py). Same pipelines as
 # the full config otherwise; the +MoGDE twin inherits this file.
 _base_ = [

@@ -1,0 +1,131 @@
+"""What a report records about the run that made it: the machine, the command, the files.
+
+- `machine_info`: CPU model and cores, load average, platform, Python and library versions,
+  the date and the repository's git commit: the ``machine`` / ``meta`` block of every report
+  a tool writes;
+- `load_average`: the 1 / 5 / 15 minute load average as text (``loadavg_end`` at the end);
+- `git_commit`: the commit the repository is checked out at;
+- `tool_command`: the command line that wrote a report, as it would be typed;
+- `write_text`: a report file written, its folder made first.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+import shlex
+import subprocess
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Optional
+
+from mogde_plugin.utils import data_paths
+
+__all__ = [
+    'MACHINE_KEYS',
+    'git_commit',
+    'load_average',
+    'machine_info',
+    'tool_command',
+    'write_text',
+]
+
+#: the keys of `machine_info`
+MACHINE_KEYS = (
+    'cpu_model',
+    'cpu_count',
+    'loadavg_start',
+    'platform',
+    'python',
+    'torch',
+    'mmcv',
+    'mmengine',
+    'mmdet',
+    'mmdet3d',
+    'git_commit',
+    'date',
+)
+
+
+def load_average() -> str:
+    """The 1, 5 and 15 minute load average, two decimals each (``'0.52 0.61 0.70'``)."""
+    return ' '.join(f'{x:.2f}' for x in os.getloadavg())
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``lscpu``'s ``Model name``, else the platform's processor name,
+    else ``'unknown'``)."""
+    model = platform.processor() or 'unknown'
+    try:
+        out = subprocess.run(['lscpu'], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return model
+    for line in out.splitlines():
+        if line.startswith('Model name:'):
+            return line.split(':', 1)[1].strip()
+    return model
+
+
+def git_commit(repo: Optional[os.PathLike | str] = None) -> Optional[str]:
+    """The full hash of the commit ``repo`` (default: this repository) is checked out at;
+    None outside a git checkout or without git."""
+    where = str(repo if repo is not None else data_paths.repo_root())
+    try:
+        done = subprocess.run(
+            ['git', 'rev-parse', 'HEAD'], cwd=where, capture_output=True, text=True, check=True
+        )
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return done.stdout.strip() or None
+
+
+def machine_info() -> dict[str, Any]:
+    """The machine and software a report's figures were measured with.
+
+    Returns:
+        ``{key: value}`` for every key of `MACHINE_KEYS`: ``cpu_model`` (`cpu_model`),
+        ``cpu_count`` (``os.cpu_count()``), ``loadavg_start`` (`load_average` now),
+        ``platform``, ``python``, the ``torch`` / ``mmcv`` / ``mmengine`` / ``mmdet`` /
+        ``mmdet3d`` versions, ``git_commit`` (`git_commit`, None when unknown) and ``date``
+        (``'YYYY-MM-DD HH:MM UTC'``).
+    """
+    import mmcv
+    import mmdet
+    import mmdet3d
+    import mmengine
+    import torch
+
+    return dict(
+        cpu_model=cpu_model(),
+        cpu_count=os.cpu_count(),
+        loadavg_start=load_average(),
+        platform=platform.platform(),
+        python=platform.python_version(),
+        torch=torch.__version__,
+        mmcv=mmcv.__version__,
+        mmengine=mmengine.__version__,
+        mmdet=mmdet.__version__,
+        mmdet3d=mmdet3d.__version__,
+        git_commit=git_commit(),
+        date=datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),
+    )
+
+
+def tool_command(tool: str, argv: Sequence[str]) -> str:
+    """``python <tool> <argv...>``, quoted as a shell would need it.
+
+    Args:
+        tool: the tool's path relative to the repository root
+            (``'tools/analysis_tools/benchmark.py'``).
+        argv: its arguments.
+    """
+    return shlex.join(['python', tool, *argv])
+
+
+def write_text(path: os.PathLike | str, text: str) -> Path:
+    """Write ``text`` to ``path``, making its folder first; returns the path."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    return out

@@ -1,0 +1,213 @@
+"""Running the pose-robustness benchmark planned from :mod:`mogde_plugin.analysis.robustness`.
+
+``tools/analysis_tools/robustness_eval.py`` is the command line over `main`:
+
+- `parse_args`: the command line (``--models NAME=CONFIG:CHECKPOINT ...``, ``--sigmas``,
+  ``--seed``, ``--work-dir``, ``--out-dir``, ``--json``, ``--cfg-options``);
+- `plan_runs`: every model loaded and checked (files, names, same test data), and one test
+  config per model and sigma (:func:`mogde_plugin.analysis.config_variants.perturbed_config`),
+  before any test loop runs;
+- `run_test`: one config's test loop through mmengine's ``Runner`` in this process;
+- `main`: the plan, the runs (runner output sent to stderr by `stdout_to_stderr`) and the
+  report (markdown or JSON on stdout; ``robustness.csv`` / ``robustness.md`` with
+  ``--out-dir``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import re
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any, Optional
+
+from mogde_plugin.analysis.config_variants import perturbed_config
+from mogde_plugin.analysis.robustness import (
+    benchmark_rows,
+    car_ap40,
+    check_same_test_data,
+    comparison_label,
+    evaluation_data_key,
+    parse_model_spec,
+    rows_to_csv,
+    rows_to_markdown,
+    sigma_list,
+)
+
+__all__ = [
+    'DEFAULT_SIGMAS',
+    'DEFAULT_WORK_ROOT',
+    'main',
+    'parse_args',
+    'plan_runs',
+    'run_test',
+    'stdout_to_stderr',
+]
+
+#: The sigmas (degrees) of a benchmark when ``--sigmas`` is not given (the paper's Table 3).
+DEFAULT_SIGMAS = (0.0, 1.0, 2.0, 3.0)
+#: The work-dir root of the runs when ``--work-dir`` is not given.
+DEFAULT_WORK_ROOT = Path('work_dirs') / 'robustness'
+
+
+def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
+    """The benchmark's command-line arguments (``sys.argv[1:]`` when ``argv`` is None)."""
+    from mmengine.config import DictAction
+
+    parser = argparse.ArgumentParser(
+        description='Pose-robustness benchmark (paper Table 3): several checkpoints, the same '
+        'perturbed images.'
+    )
+    parser.add_argument(
+        '--models',
+        nargs='+',
+        required=True,
+        metavar='NAME=CONFIG:CHECKPOINT',
+        help='the models to compare, each an unperturbed test config and its checkpoint',
+    )
+    parser.add_argument(
+        '--sigmas',
+        type=float,
+        nargs='+',
+        default=list(DEFAULT_SIGMAS),
+        help='std of the pitch and roll perturbation, degrees (default: 0 1 2 3; 0 is added)',
+    )
+    parser.add_argument('--seed', type=int, default=0, help='RandomCameraPose seed (default 0)')
+    parser.add_argument(
+        '--work-dir', help='runner output (default: work_dirs/robustness/<name>/sigma_<s>)'
+    )
+    parser.add_argument('--out-dir', help='write robustness.csv and robustness.md here')
+    parser.add_argument('--json', action='store_true', help='print one JSON object instead')
+    parser.add_argument(
+        '--cfg-options',
+        nargs='+',
+        action=DictAction,
+        help='override settings of every config (as in mmdet3d tools/test.py), applied first',
+    )
+    return parser.parse_args(argv)
+
+
+def _tag(sigma: float) -> str:
+    """Work-dir folder name of one sigma (``sigma_0``, ``sigma_1p5``)."""
+    return 'sigma_' + re.sub(r'[^0-9]', 'p', f'{sigma:g}')
+
+
+def plan_runs(
+    args: argparse.Namespace,
+) -> tuple[dict[str, dict[str, str]], list[tuple[str, float, Any]]]:
+    """Load and check every model and make every run's config, before any test loop runs.
+
+    Args:
+        args: what `parse_args` returns.
+
+    Returns:
+        ``({name: {'comparison', 'config', 'checkpoint'}}, [(name, sigma, run config)])``,
+        the runs in the order of the models, then of :func:`sigma_list` (0 first); each run
+        works in ``<work dir>/<name>/sigma_<s>``.
+
+    Raises:
+        FileNotFoundError: a config or checkpoint that does not exist.
+        ValueError: a bad model spec, a repeated name, models tested on different data, or a
+            test set-up the perturbation cannot be undone on.
+    """
+    from mmengine.config import Config
+
+    specs = [parse_model_spec(s) for s in args.models]
+    names = [name for name, _, _ in specs]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ValueError(f'model names must be distinct; repeated: {", ".join(repeated)}')
+    sigmas = sigma_list(args.sigmas)
+    work_root = Path(args.work_dir or DEFAULT_WORK_ROOT)
+    stamp = time.strftime('%Y%m%d_%H%M%S')
+    models: dict[str, dict[str, str]] = {}
+    keys = {}
+    runs: list[tuple[str, float, Any]] = []
+    for name, config, checkpoint in specs:
+        for what, path in (('config', config), ('checkpoint', checkpoint)):
+            if not Path(path).is_file():
+                raise FileNotFoundError(f'model {name!r}: {what} {path} does not exist')
+        cfg = Config.fromfile(config)
+        if args.cfg_options:
+            cfg.merge_from_dict(args.cfg_options)
+        models[name] = dict(
+            comparison=comparison_label(cfg, config), config=config, checkpoint=checkpoint
+        )
+        keys[name] = evaluation_data_key(cfg, config)
+        for sigma in sigmas:
+            run = perturbed_config(
+                cfg,
+                sigma,
+                args.seed,
+                checkpoint,
+                str(work_root / name / _tag(sigma)),
+                f'robustness_{name}_{_tag(sigma)}_{stamp}',
+                config,
+            )
+            runs.append((name, sigma, run))
+    check_same_test_data(keys)
+    return models, runs
+
+
+def run_test(cfg: Any) -> dict[str, float]:
+    """Build a ``Runner`` from ``cfg`` (an mmengine ``Config``) and run its test loop; returns
+    the metrics."""
+    from mmengine.runner import Runner
+
+    runner = Runner.from_cfg(cfg)
+    return dict(runner.test())
+
+
+@contextlib.contextmanager
+def stdout_to_stderr() -> Iterator[None]:
+    """Send everything written to file descriptor 1 to 2 meanwhile (runner logs, progress bars
+    that hold the original ``sys.stdout``), so that stdout is left to the report."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the benchmark of the command line ``argv``; returns the exit status (2, with the
+    reason on stderr, for missing files or an unfair or malformed plan; 0 otherwise)."""
+    args = parse_args(argv)
+    import mogde_plugin  # noqa: F401  (registers the transforms, the metric, the checkpoint fix)
+
+    try:
+        models, runs = plan_runs(args)
+    except (FileNotFoundError, ValueError) as err:
+        print(f'error: {err}', file=sys.stderr)
+        return 2
+
+    results: dict[str, dict[float, dict[str, list[float]]]] = {name: {} for name in models}
+    for name, sigma, cfg in runs:
+        with stdout_to_stderr():
+            print(
+                f'=== {name} ({models[name]["comparison"]}), sigma = {sigma:g} degrees ===',
+                flush=True,
+            )
+            results[name][sigma] = car_ap40(run_test(cfg))
+
+    rows = benchmark_rows(results, models, args.seed)
+    markdown = rows_to_markdown(rows, args.seed)
+    if args.out_dir:
+        out = Path(args.out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / 'robustness.csv').write_text(rows_to_csv(rows))
+        (out / 'robustness.md').write_text(markdown)
+    if args.json:
+        print(json.dumps(dict(seed=args.seed, models=models, rows=rows)))
+    else:
+        print(markdown)
+    return 0

@@ -1,5 +1,0 @@
-"""Box coders."""
-
-from .gupnet_coder import MoGDEGUPNetCoder
-
-__all__ = ['MoGDEGUPNetCoder']

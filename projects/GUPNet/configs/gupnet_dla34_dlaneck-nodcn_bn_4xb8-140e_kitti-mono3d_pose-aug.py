@@ -1,0 +1,18 @@
+# GUPNet baseline WITH camera-pose augmentation: the baseline full config
+# (gupnet_dla34_dlaneck-nodcn_bn_4xb8-140e_kitti-mono3d.py, the published recipe) with the
+# RandomCameraPose of configs/_base_/datasets/kitti-mono3d-ground-pose.py inserted right after the
+# flip, nothing else changed. The pose-robustness study's middle arm (baseline / baseline + pose
+# augmentation / MoGDE, paper Table 3, docs/robustness.md): it separates what the augmentation
+# buys from what the method buys. The +MoGDE twin (mogde-<this name>) inherits this file.
+_base_ = ['./gupnet_dla34_dlaneck-nodcn_bn_4xb8-140e_kitti-mono3d.py']
+
+train_pipeline = [
+    step
+    for p in _base_.train_pipeline
+    for step in (
+        [p, next(q for q in _base_.ground_pose_train_pipeline if q['type'] == 'RandomCameraPose')]
+        if p['type'] == 'MoGDERandomFlip3D'
+        else [p]
+    )
+]
+train_dataloader = dict(dataset=dict(pipeline=train_pipeline))
