@@ -48,30 +48,32 @@ SPEED_FRAME = '000008'
 def config_pairs(
     cores: Sequence[str] = CORES, projects: Optional[Path] = None
 ) -> dict[str, tuple[Path, Path]]:
-    """Each core's full-KITTI config pair: ``<core>_*_kitti-mono3d.py`` and its ``mogde-`` twin.
+    """Each core's full-KITTI config pairs: ``<core>_*_kitti-mono3d.py`` and its ``mogde-`` twin.
 
     Args:
         cores: folders of ``projects/`` (the baseline's name starts with the folder name in
             lower case).
         projects: the projects folder (default: the repository's).
 
+    Returns:
+        label -> (baseline, twin): the label is the core's folder name, or
+        ``<core>:<baseline stem>`` where a core has several baselines (e.g. two backbones).
+
     Raises:
-        FileNotFoundError: a core without exactly one such baseline, or without its twin.
+        FileNotFoundError: a core without such a baseline, or a baseline without its twin.
     """
     projects = projects if projects is not None else data_paths.repo_root() / 'projects'
     pairs = {}
     for core in cores:
         folder = projects / core / 'configs'
         found = sorted(folder.glob(f'{core.lower()}_*_kitti-mono3d.py'))
-        if len(found) != 1:
-            raise FileNotFoundError(
-                f'{folder}: expected one {core.lower()}_*_kitti-mono3d.py, found '
-                f'{[p.name for p in found]}'
-            )
-        twin = folder / f'mogde-{found[0].name}'
-        if not twin.is_file():
-            raise FileNotFoundError(f'{found[0]}: its +MoGDE twin {twin.name} does not exist')
-        pairs[core] = (found[0], twin)
+        if not found:
+            raise FileNotFoundError(f'{folder}: no {core.lower()}_*_kitti-mono3d.py')
+        for base in found:
+            twin = folder / f'mogde-{base.name}'
+            if not twin.is_file():
+                raise FileNotFoundError(f'{base}: its +MoGDE twin {twin.name} does not exist')
+            pairs[core if len(found) == 1 else f'{core}:{base.stem}'] = (base, twin)
     return pairs
 
 

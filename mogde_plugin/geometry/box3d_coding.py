@@ -19,6 +19,8 @@ from .angles import wrap_angle
 __all__ = [
     'heading_to_bin',
     'bin_to_heading',
+    'decode_heading',
+    'project',
     'unproject',
     'geometric_depth',
     'geometric_depth_log_variance',
@@ -59,6 +61,37 @@ def bin_to_heading(bins: Tensor, residual: Tensor, num_bins: int = 12) -> Tensor
         ``(...)`` radians.
     """
     return wrap_angle(bins.to(residual.dtype) * (2 * math.pi / num_bins) + residual)
+
+
+def decode_heading(heading: Tensor, num_bins: int) -> Tensor:
+    """The angle of a bin-and-residual head: the best bin's centre plus its residual.
+
+    Args:
+        heading: ``(..., 2 * num_bins)`` bin logits, then one residual per bin (radians).
+        num_bins: number of bins.
+
+    Returns:
+        ``(...)`` radians in ``[-pi, pi)`` (:func:`bin_to_heading` of the argmax bin).
+    """
+    bins = heading[..., :num_bins].argmax(dim=-1)
+    residual = heading[..., num_bins:].gather(-1, bins[..., None])[..., 0]
+    return bin_to_heading(bins, residual, num_bins)
+
+
+def project(X: Tensor, P: Tensor) -> Tensor:
+    """Pixel coordinates of 3D points under a 3x4 projection: ``(P X)_xy / (P X)_z``.
+
+    Args:
+        X: ``(N, 3)`` points in the camera frame of ``P``.
+        P: ``(3, 4)`` projection (a ``(4, 4)`` one is cut to its first three rows).
+
+    Returns:
+        ``(N, 2)`` pixel coordinates ``(u, v)``; the inverse of :func:`unproject` at the
+        points' depth.
+    """
+    P = P[:3, :4]
+    proj = X @ P[:, :3].T + P[:, 3]
+    return proj[:, :2] / proj[:, 2:3]
 
 
 def unproject(uv: Tensor, depth: Tensor, P: Tensor) -> Tensor:

@@ -494,23 +494,14 @@ def network_input_intrinsics(
     *,
     down_ratio: Optional[int] = None,
 ) -> Tensor:
-    """The intrinsics K of each image the network sees (:func:`network_input_cam2img`).
-
-    Args:
-        metas: one metainfo per image.
-        dtype: result dtype.
-        device: result device.
-        down_ratio: see :func:`network_input_cam2img`.
+    """The intrinsics K of each image the network sees: the left 3x3 of
+    :func:`network_input_projection`, with the same arguments.
 
     Returns:
         K: ``(B, 3, 3)``.
     """
-    mats = [
-        network_input_cam2img(meta, i, down_ratio=down_ratio)[:3, :3]
-        for i, meta in enumerate(metas)
-    ]
-    stacked = np.stack(mats) if mats else np.zeros((0, 3, 3))
-    return torch.as_tensor(stacked, dtype=dtype, device=device)
+    P = network_input_projection(metas, dtype, device, down_ratio=down_ratio)
+    return P[:, :, :3].contiguous()
 
 
 def network_input_projection(

@@ -254,8 +254,10 @@ def test_the_device_switch_reaches_the_rotated_overlaps(embedded_gt) -> None:
 
 def test_config_pairs_follow_the_naming_rule() -> None:
     pairs = config_pairs()
-    assert list(pairs) == list(CORES)
-    for core, (base, mogde) in pairs.items():
+    assert {label.split(':')[0] for label in pairs} == set(CORES)
+    for label, (base, mogde) in pairs.items():
+        core = label.split(':')[0]
+        assert label == core or label == f'{core}:{base.stem}'
         assert base.parent == REPO / 'projects' / core / 'configs'
         assert base.name.startswith(core.lower() + '_')
         assert base.name.endswith('_kitti-mono3d.py')

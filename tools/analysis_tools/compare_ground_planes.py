@@ -20,33 +20,19 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from typing import List, Optional
 
-import torch
-
+from mogde_plugin.analysis.cli import kitti_report_parser, run_report
 from mogde_plugin.analysis.ground_planes import compare_planes, format_comparison
-from mogde_plugin.utils.data_paths import add_kitti_mini_root_argument
 
 
 def main(argv: Optional[List[str]] = None) -> int:
     """Print the per-frame table and the medians (or JSON)."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    add_kitti_mini_root_argument(
-        parser, 'KITTI root with training/ (default: kitti_mini from the data resolver)'
-    )
+    parser = kitti_report_parser(__doc__)
     parser.add_argument('--json', action='store_true', help='print JSON instead of a table')
     args = parser.parse_args(argv)
-    torch.set_num_threads(1)
-    try:
-        report = compare_planes(args.root)
-    except FileNotFoundError as err:
-        print(f'error: {err}', file=sys.stderr)
-        return 1
-    print(json.dumps(report, indent=2) if args.json else format_comparison(report))
-    return 0
+    return run_report(lambda: compare_planes(args.root), format_comparison, args.json)
 
 
 if __name__ == '__main__':

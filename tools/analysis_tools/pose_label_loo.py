@@ -22,20 +22,16 @@ full (setting x frame) matrices of angles and height differences as JSON.
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from typing import List, Optional
 
-import torch
-
+from mogde_plugin.analysis.cli import kitti_report_parser, run_report
 from mogde_plugin.analysis.ground_planes import (
     CRITERIA,
     format_loo_table,
     leave_one_out_report,
     load_lidar_plane_frames,
 )
-from mogde_plugin.utils.data_paths import add_kitti_mini_root_argument
 
 #: Grid fields settable from the command line: option -> (field, value type, default values).
 GRID_OPTIONS = {
@@ -53,9 +49,8 @@ def _value(text: str, kind: type) -> Optional[float]:
 
 def main(argv: Optional[List[str]] = None) -> int:
     """Print the per-frame leave-one-out table and its median / worst."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    add_kitti_mini_root_argument(
-        parser, 'KITTI root with training/velodyne and training/planes (default: kitti_mini)'
+    parser = kitti_report_parser(
+        __doc__, 'KITTI root with training/velodyne and training/planes (default: kitti_mini)'
     )
     for field, (_, default) in GRID_OPTIONS.items():
         parser.add_argument(
@@ -67,21 +62,14 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--criterion', choices=sorted(CRITERIA), default='mean')
     parser.add_argument('--out', help='also write the rows and summary to this JSON file')
     args = parser.parse_args(argv)
-    torch.set_num_threads(1)
-    try:
-        frames = load_lidar_plane_frames(args.root)
-    except FileNotFoundError as exc:
-        print(f'error: {exc}', file=sys.stderr)
-        return 1
     values = {
         f: [_value(v, kind) for v in getattr(args, f)] for f, (kind, _) in GRID_OPTIONS.items()
     }
-    report = leave_one_out_report(frames, values, args.criterion)
-    print(format_loo_table(report))
-    if args.out:
-        with open(args.out, 'w') as fh:
-            json.dump(report, fh, indent=2)
-    return 0
+    return run_report(
+        lambda: leave_one_out_report(load_lidar_plane_frames(args.root), values, args.criterion),
+        format_loo_table,
+        out=args.out,
+    )
 
 
 if __name__ == '__main__':

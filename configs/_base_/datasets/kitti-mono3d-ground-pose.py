@@ -10,6 +10,7 @@
 # The names are prefixed (``ground_pose_*``) so this file can be listed beside a detector's
 # own base config (mmengine forbids a key in two bases); a config picks them up with
 # ``train_pipeline = _base_.ground_pose_train_pipeline``.
+ground_pose_camera_pose = dict(type='RandomCameraPose', pitch=1.0, roll=1.0, prob=0.5)
 ground_pose_train_pipeline = [
     dict(type='LoadImageFromFileMono3D', backend_args=None),
     dict(
@@ -23,7 +24,7 @@ ground_pose_train_pipeline = [
     ),
     dict(type='LoadGroundPose'),
     dict(type='MoGDERandomFlip3D', flip_ratio_bev_horizontal=0.5),
-    dict(type='RandomCameraPose', pitch=1.0, roll=1.0, prob=0.5),
+    ground_pose_camera_pose,
     dict(type='RandomShiftScale', shift_scale=(0.2, 0.4), aug_prob=0.3),
     dict(type='MoGDEAffineResize', img_scale=(1280, 384), down_ratio=4),
     dict(
@@ -45,6 +46,10 @@ ground_pose_test_pipeline = [
     dict(type='MoGDEAffineResize', img_scale=(1280, 384), down_ratio=4),
     dict(type='MoGDEPack3DDetInputs', keys=['img']),
 ]
+# The steps camera-pose augmentation adds, keyed by the step type they follow: a baseline's
+# training pipeline (one without RandomCameraPose) becomes its ``_pose-aug`` twin's with
+# ``[q for p in train_pipeline for q in (p, *ground_pose_aug_after.get(p['type'], []))]``.
+ground_pose_aug_after = dict(MoGDERandomFlip3D=[ground_pose_camera_pose])
 # The pose-perturbing and augmenting steps, for configs that switch augmentation off
 # (overfit runs) or rescale the input (CPU variants).
 ground_pose_augmentations = ('MoGDERandomFlip3D', 'RandomCameraPose', 'RandomShiftScale')

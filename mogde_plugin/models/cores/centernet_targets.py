@@ -1,5 +1,6 @@
 """CenterNet-style heatmap targets shared by the keypoint cores (GUPNet, MonoPair): the
-Gaussian radius of a box, and the per-class mean sizes the size codes are relative to."""
+Gaussian radius of a box, which keypoints get a target, and the per-class mean sizes the size
+codes are relative to."""
 
 from __future__ import annotations
 
@@ -9,7 +10,13 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-__all__ = ['KITTI_MEAN_SIZES', 'as_mean_sizes', 'centernet_gaussian_radius']
+__all__ = [
+    'KITTI_MEAN_SIZES',
+    'as_mean_sizes',
+    'centernet_gaussian_radius',
+    'centernet_radii',
+    'keypoints_in_map',
+]
 
 #: GUPNet's KITTI class mean sizes (l, h, w) in metres, for mmdet3d's KITTI label order
 #: ('Pedestrian', 'Cyclist', 'Car').
@@ -45,6 +52,47 @@ def centernet_gaussian_radius(height: float, width: float, min_overlap: float = 
     c3 = (min_overlap - 1) * width * height
     r3 = (b3 + math.sqrt(b3**2 - 4 * a3 * c3)) / 2
     return min(r1, r2, r3)
+
+
+def centernet_radii(size_2d: Tensor, min_overlap: float = 0.7) -> list[int]:
+    """Heatmap radii of boxes: :func:`centernet_gaussian_radius` truncated to an int, >= 0.
+
+    Args:
+        size_2d: ``(K, 2)`` box sizes ``(w, h)`` (cells).
+        min_overlap: the IoU bound.
+
+    Returns:
+        K radii (cells).
+    """
+    return [
+        max(0, int(centernet_gaussian_radius(float(h), float(w), min_overlap)))
+        for w, h in size_2d.tolist()
+    ]
+
+
+def keypoints_in_map(
+    cells: Tensor, labels: Tensor, feat_size: tuple[int, int], num_classes: int
+) -> Tensor:
+    """Which keypoints lie on the feature map and carry a valid class.
+
+    Args:
+        cells: ``(M, 2)`` ``(x, y)`` cells (floored coordinates).
+        labels: ``(M,)`` class indices.
+        feat_size: ``(h, w)`` of the feature map.
+        num_classes: labels must lie in ``[0, num_classes)``.
+
+    Returns:
+        ``(M,)`` bool.
+    """
+    h, w = feat_size
+    return (
+        (cells[:, 0] >= 0)
+        & (cells[:, 0] < w)
+        & (cells[:, 1] >= 0)
+        & (cells[:, 1] < h)
+        & (labels >= 0)
+        & (labels < num_classes)
+    )
 
 
 def as_mean_sizes(mean_sizes: Sequence[Sequence[float]], owner: str) -> Tensor:

@@ -195,13 +195,32 @@ class MoGDEMono3D(SingleStageMono3DDetector):
         feats, gde_out = self.extract_feat_and_ground(batch_inputs_dict, batch_data_samples)
         losses = self.bbox_head.loss(feats, batch_data_samples)
         if gde_out is not None:
-            metas = [sample.metainfo for sample in batch_data_samples]
-            pose_losses = self.gde.loss(gde_out, metas)
-            clash = set(pose_losses) & set(losses)
-            if clash:
-                raise KeyError(f'GDE loss names clash with the head losses: {sorted(clash)}')
-            losses.update(pose_losses)
+            self.add_pose_losses(losses, gde_out, batch_data_samples)
         return losses
+
+    def add_pose_losses(
+        self, losses: dict, gde_out: dict[str, Any], batch_data_samples: SampleList
+    ) -> dict:
+        """Adds the GDE's pose losses to the head's ``losses`` (in place) and returns them.
+
+        Raises:
+            KeyError: a pose loss has the name of a head loss.
+        """
+        metas = [sample.metainfo for sample in batch_data_samples]
+        pose_losses = self.gde.loss(gde_out, metas)
+        clash = set(pose_losses) & set(losses)
+        if clash:
+            raise KeyError(f'GDE loss names clash with the head losses: {sorted(clash)}')
+        losses.update(pose_losses)
+        return losses
+
+    def add_ground_poses(self, batch_data_samples: SampleList, gde_out: dict[str, Any]) -> None:
+        """Sets each sample's ``pred_ground_pose``: ``pitch`` / ``roll`` (degrees) and
+        ``height`` (metres), the pose the GDE built its ground depth map with."""
+        for sample, pose in zip(batch_data_samples, self.gde.pose_results(gde_out)):
+            sample.pred_ground_pose = dict(
+                pitch=pose['pitch'], roll=pose['roll'], height=pose['height']
+            )
 
     def predict(
         self, batch_inputs_dict: dict, batch_data_samples: SampleList, rescale: bool = True
@@ -218,12 +237,7 @@ class MoGDEMono3D(SingleStageMono3DDetector):
         results_3d, results_2d = results if isinstance(results, tuple) else (results, None)
         batch_data_samples = self.add_pred_to_datasample(batch_data_samples, results_3d, results_2d)
         if gde_out is not None:
-            for i, sample in enumerate(batch_data_samples):
-                sample.pred_ground_pose = dict(
-                    pitch=float(gde_out['pitch'][i]),
-                    roll=float(gde_out['roll'][i]),
-                    height=float(gde_out['cam_height'][i]),
-                )
+            self.add_ground_poses(batch_data_samples, gde_out)
         return batch_data_samples
 
     def _forward(self, batch_inputs_dict: dict, batch_data_samples: SampleList | None = None):

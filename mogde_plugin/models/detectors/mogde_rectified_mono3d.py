@@ -260,13 +260,7 @@ class MoGDERectifiedMono3D(MoGDEMono3D):
         feats, gde_out, R = self.extract_rectified_feat(batch_inputs_dict, batch_data_samples)
         level = [self.level_data_sample(s, R[i]) for i, s in enumerate(batch_data_samples)]
         losses = self.bbox_head.loss(feats, level)
-        metas = [sample.metainfo for sample in batch_data_samples]
-        pose_losses = self.gde.loss(gde_out, metas)
-        clash = set(pose_losses) & set(losses)
-        if clash:
-            raise KeyError(f'GDE loss names clash with the head losses: {sorted(clash)}')
-        losses.update(pose_losses)
-        return losses
+        return self.add_pose_losses(losses, gde_out, batch_data_samples)
 
     def predict(
         self, batch_inputs_dict: dict, batch_data_samples: SampleList, rescale: bool = True
@@ -283,10 +277,7 @@ class MoGDERectifiedMono3D(MoGDEMono3D):
             for i, res in enumerate(results)
         ]
         batch_data_samples = self.add_pred_to_datasample(batch_data_samples, results)
-        for sample, pose in zip(batch_data_samples, self.gde.pose_results(gde_out)):
-            sample.pred_ground_pose = dict(
-                pitch=pose['pitch'], roll=pose['roll'], height=pose['height']
-            )
+        self.add_ground_poses(batch_data_samples, gde_out)
         return batch_data_samples
 
     def _forward(self, batch_inputs_dict: dict, batch_data_samples: SampleList | None = None):

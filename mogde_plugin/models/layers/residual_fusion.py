@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from mmengine.model import BaseModule
-from torch import nn
+from torch import Tensor, nn
 
 
 class ZeroInitResidualFusion(BaseModule):
@@ -17,6 +17,29 @@ class ZeroInitResidualFusion(BaseModule):
 
     out_proj: nn.Conv2d
     zero_init_output: bool
+    in_channels: int
+
+    def check_inputs(self, feats: Tensor, ground_depth: Tensor) -> tuple[int, int, int]:
+        """Checks ``feats (B, in_channels, H, W)`` and ``ground_depth (B, 1, H, W)``.
+
+        Returns:
+            (B, H, W).
+
+        Raises:
+            ValueError: naming the module, when either shape is off.
+        """
+        name = type(self).__name__
+        if feats.dim() != 4 or feats.shape[1] != self.in_channels:
+            raise ValueError(
+                f'{name}: feats must be (B, {self.in_channels}, H, W), got {tuple(feats.shape)}'
+            )
+        b, _, h, w = feats.shape
+        if ground_depth.shape != (b, 1, h, w):
+            raise ValueError(
+                f'{name}: ground_depth must be (B, 1, H, W) = {(b, 1, h, w)} to match feats, '
+                f'got {tuple(ground_depth.shape)}'
+            )
+        return b, h, w
 
     def _init_output(self) -> None:
         if self.zero_init_output:

@@ -91,16 +91,6 @@ class MoGDEConvFusion(ZeroInitResidualFusion):
         Returns:
             ``(B, C, H, W)``: ``feats + out_proj(fuse([feats, embed(ground_depth)]))``.
         """
-        if feats.dim() != 4 or feats.shape[1] != self.in_channels:
-            raise ValueError(
-                f'MoGDEConvFusion: feats must be (B, {self.in_channels}, H, W), '
-                f'got {tuple(feats.shape)}'
-            )
-        b, _, h, w = feats.shape
-        if ground_depth.shape != (b, 1, h, w):
-            raise ValueError(
-                f'MoGDEConvFusion: ground_depth must be (B, 1, H, W) = {(b, 1, h, w)} to match '
-                f'feats, got {tuple(ground_depth.shape)}'
-            )
+        self.check_inputs(feats, ground_depth)
         emb = self.depth_embed(ground_depth.to(feats.dtype) * self.ground_depth_scale)
         return feats + self.out_proj(self.fuse(torch.cat([feats, emb], dim=1)))

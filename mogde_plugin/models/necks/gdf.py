@@ -239,17 +239,7 @@ class MoGDEGroundAwareFusion(ZeroInitResidualFusion):
         Returns:
             ``(B, C, H, W)``: ``feats + proj(H_d)``.
         """
-        if feats.dim() != 4 or feats.shape[1] != self.in_channels:
-            raise ValueError(
-                f'MoGDEGroundAwareFusion: feats must be (B, {self.in_channels}, H, W), '
-                f'got {tuple(feats.shape)}'
-            )
-        b, _, h, w = feats.shape
-        if ground_depth.shape != (b, 1, h, w):
-            raise ValueError(
-                f'MoGDEGroundAwareFusion: ground_depth must be (B, 1, H, W) = {(b, 1, h, w)} to '
-                f'match feats, got {tuple(ground_depth.shape)}'
-            )
+        _, h, w = self.check_inputs(feats, ground_depth)
         s = self.attn_stride
         hp, wp = -(-h // s) * s, -(-w // s) * s
         x, g = feats, ground_depth.to(feats.dtype) * self.ground_depth_scale

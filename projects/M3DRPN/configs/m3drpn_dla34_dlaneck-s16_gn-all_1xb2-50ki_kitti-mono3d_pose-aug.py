@@ -7,13 +7,7 @@
 _base_ = ['./m3drpn_dla34_dlaneck-s16_gn-all_1xb2-50ki_kitti-mono3d.py']
 
 train_pipeline = [
-    step
-    for p in _base_.train_pipeline
-    for step in (
-        [p, next(q for q in _base_.ground_pose_train_pipeline if q['type'] == 'RandomCameraPose')]
-        if p['type'] == 'MoGDERandomFlip3D'
-        else [p]
-    )
+    q for p in _base_.train_pipeline for q in (p, *_base_.ground_pose_aug_after.get(p['type'], []))
 ]
 augmentations = (*_base_.augmentations, 'RandomCameraPose')
 train_dataloader = dict(dataset=dict(pipeline=train_pipeline))

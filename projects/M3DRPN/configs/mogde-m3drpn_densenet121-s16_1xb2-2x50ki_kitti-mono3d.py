@@ -4,14 +4,10 @@
 # its attention on the stride-16 map itself (attn_stride=1). Nothing else differs.
 _base_ = [
     './m3drpn_densenet121-s16_1xb2-2x50ki_kitti-mono3d.py',
-    '../../../configs/_base_/models/mogde.py',
+    '../../../configs/_base_/models/mogde-s16.py',
 ]
 model = dict(
     type='MoGDEMono3D',
-    gde=dict(
-        _base_.mogde_gde,
-        stride=16,
-        pose_head=dict(_base_.mogde_gde.pose_head, in_channels=1024),
-    ),
-    fusion=dict(_base_.mogde_fusion, in_channels=1024, attn_stride=1),
+    gde=dict(_base_.mogde_gde, pose_head=dict(_base_.mogde_gde.pose_head, in_channels=1024)),
+    fusion=dict(_base_.mogde_fusion, in_channels=1024),
 )

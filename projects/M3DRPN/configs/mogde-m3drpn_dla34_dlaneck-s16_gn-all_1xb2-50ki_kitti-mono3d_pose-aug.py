@@ -3,14 +3,6 @@
 # differs from the pose-aug baseline.
 _base_ = [
     './m3drpn_dla34_dlaneck-s16_gn-all_1xb2-50ki_kitti-mono3d_pose-aug.py',
-    '../../../configs/_base_/models/mogde.py',
+    '../../../configs/_base_/models/mogde-s16.py',
 ]
-model = dict(
-    type='MoGDEMono3D',
-    gde=dict(
-        _base_.mogde_gde,
-        stride=16,
-        pose_head=dict(_base_.mogde_gde.pose_head, in_channels=256),
-    ),
-    fusion=dict(_base_.mogde_fusion, in_channels=256, attn_stride=1),
-)
+model = dict(type='MoGDEMono3D', gde=_base_.mogde_gde, fusion=_base_.mogde_fusion)

@@ -7,12 +7,6 @@
 _base_ = ['./monopair_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d.py']
 
 train_pipeline = [
-    step
-    for p in _base_.train_pipeline
-    for step in (
-        [p, next(q for q in _base_.ground_pose_train_pipeline if q['type'] == 'RandomCameraPose')]
-        if p['type'] == 'MoGDERandomFlip3D'
-        else [p]
-    )
+    q for p in _base_.train_pipeline for q in (p, *_base_.ground_pose_aug_after.get(p['type'], []))
 ]
 train_dataloader = dict(dataset=dict(pipeline=train_pipeline))

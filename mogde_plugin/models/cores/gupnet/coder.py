@@ -19,15 +19,16 @@ from torch import Tensor
 
 from mogde_plugin.geometry.angles import alpha_to_yaw, yaw_to_alpha
 from mogde_plugin.geometry.box3d_coding import (
-    bin_to_heading,
+    decode_heading,
     geometric_depth,
     geometric_depth_log_variance,
     heading_to_bin,
+    project,
     sum_log_variance,
     unproject,
 )
 
-from ..centernet_targets import KITTI_MEAN_SIZES, as_mean_sizes, centernet_gaussian_radius
+from ..centernet_targets import KITTI_MEAN_SIZES, as_mean_sizes, centernet_radii, keypoints_in_map
 
 __all__ = ['MoGDEGUPNetCoder', 'depth_bias_from_logit']
 
@@ -106,17 +107,10 @@ class MoGDEGUPNetCoder:
         P = torch.as_tensor(cam2img, dtype=dtype, device=centers_3d.device)[:3, :4]
         centers_3d, dims, yaw = centers_3d.to(dtype), dims.to(dtype), yaw.to(dtype)
         heatmap = centers_3d.new_zeros((self.num_classes, h, w))
-        proj = centers_3d @ P[:, :3].T + P[:, 3]
-        c3d = proj[:, :2] / proj[:, 2:3] / self.stride
+        c3d = project(centers_3d, P) / self.stride
         cells = torch.floor(c3d)
-        keep = (
-            (cells[:, 0] >= 0)
-            & (cells[:, 0] < w)
-            & (cells[:, 1] >= 0)
-            & (cells[:, 1] < h)
-            & (centers_3d[:, 2] >= self.min_depth)
-            & (labels >= 0)
-            & (labels < self.num_classes)
+        keep = keypoints_in_map(cells, labels, feat_size, self.num_classes) & (
+            centers_3d[:, 2] >= self.min_depth
         )
         labels, cells, c3d = labels[keep].long(), cells[keep], c3d[keep]
         boxes = bboxes_2d[keep].to(dtype) / self.stride
@@ -124,15 +118,7 @@ class MoGDEGUPNetCoder:
         size_2d = boxes[:, 2:] - boxes[:, :2]
         c2d = (boxes[:, :2] + boxes[:, 2:]) / 2
         cells_int = cells.long()
-        for k in range(len(labels)):
-            radius = max(
-                0,
-                int(
-                    centernet_gaussian_radius(
-                        float(size_2d[k, 1]), float(size_2d[k, 0]), self.min_overlap
-                    )
-                ),
-            )
+        for k, radius in enumerate(centernet_radii(size_2d, self.min_overlap)):
             gen_gaussian_target(heatmap[labels[k]], cells_int[k].tolist(), radius)
         alpha = yaw_to_alpha(yaw, centers[:, 0], centers[:, 2])
         heading_bin, heading_res = heading_to_bin(alpha, self.num_heading_bins)
@@ -225,9 +211,6 @@ class MoGDEGUPNetCoder:
         uv = (cells.to(offset_3d) + offset_3d) * self.stride
         centers = unproject(uv, depth, cam2img.to(offset_3d))
         dims = self._means(labels.long(), size_offset) + size_offset
-        nb = self.num_heading_bins
-        bins = heading[:, :nb].argmax(dim=1)
-        res = heading[:, nb:].gather(1, bins[:, None])[:, 0]
-        alpha = bin_to_heading(bins, res, nb)
+        alpha = decode_heading(heading, self.num_heading_bins)
         yaw = alpha_to_yaw(alpha, centers[:, 0], centers[:, 2])
         return centers, dims, yaw

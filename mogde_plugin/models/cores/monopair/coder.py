@@ -27,9 +27,9 @@ from mmdet3d.registry import TASK_UTILS
 from torch import Tensor
 
 from mogde_plugin.geometry.angles import alpha_to_yaw, yaw_to_alpha
-from mogde_plugin.geometry.box3d_coding import bin_to_heading, heading_to_bin, unproject
+from mogde_plugin.geometry.box3d_coding import decode_heading, heading_to_bin, project, unproject
 
-from ..centernet_targets import KITTI_MEAN_SIZES, as_mean_sizes, centernet_gaussian_radius
+from ..centernet_targets import KITTI_MEAN_SIZES, as_mean_sizes, centernet_radii, keypoints_in_map
 from .pair_adjust import order_pairs, pair_offset_local, range_circle_pairs, upper_pairs
 
 __all__ = ['MoGDEMonoPairCoder']
@@ -64,13 +64,6 @@ class MoGDEMonoPairCoder:
 
     def _means(self, labels: Tensor, like: Tensor) -> Tensor:
         return self.mean_sizes.to(like)[labels.long()]
-
-    def _radius(self, size_2d: Tensor) -> list[int]:
-        """Heatmap radii (cells) of boxes of ``(w, h)`` cells. ``(K, 2)`` -> K ints."""
-        return [
-            max(0, int(centernet_gaussian_radius(float(h), float(w), self.min_overlap)))
-            for w, h in size_2d.tolist()
-        ]
 
     def encode(
         self,
@@ -116,23 +109,14 @@ class MoGDEMonoPairCoder:
         boxes = bboxes_2d.to(dtype) / self.stride
         c2d = (boxes[:, :2] + boxes[:, 2:]) / 2
         cells = torch.floor(c2d)
-        keep = (
-            (cells[:, 0] >= 0)
-            & (cells[:, 0] < w)
-            & (cells[:, 1] >= 0)
-            & (cells[:, 1] < h)
-            & (centers_3d[:, 2] > 0)
-            & (labels >= 0)
-            & (labels < self.num_classes)
-        )
+        keep = keypoints_in_map(cells, labels, feat_size, self.num_classes) & (centers_3d[:, 2] > 0)
         labels, cells, c2d, boxes = labels[keep], cells[keep], c2d[keep], boxes[keep]
         centers, dims, yaw = centers_3d[keep], dims[keep], yaw[keep]
-        proj = centers @ P[:, :3].T + P[:, 3]
-        c3d = proj[:, :2] / proj[:, 2:3] / self.stride
+        c3d = project(centers, P) / self.stride
         size_2d = boxes[:, 2:] - boxes[:, :2]
         cells_int = cells.long()
         heatmap = boxes.new_zeros((self.num_classes, h, w))
-        radii = self._radius(size_2d)
+        radii = centernet_radii(size_2d, self.min_overlap)
         for k, radius in enumerate(radii):  # training targets only
             gen_gaussian_target(heatmap[labels[k]], cells_int[k].tolist(), radius)
         alpha = yaw_to_alpha(yaw, centers[:, 0], centers[:, 2])
@@ -219,10 +203,7 @@ class MoGDEMonoPairCoder:
         depth = self.decode_depth(depth_raw)
         centers = unproject(uv, depth, cam2img.to(offset_3d))
         dims = self._means(labels, log_size) * torch.exp(log_size)
-        nb = self.num_heading_bins
-        bins = heading[..., :nb].argmax(dim=-1)
-        res = heading[..., nb:].gather(-1, bins[..., None])[..., 0]
-        alpha = bin_to_heading(bins, res, nb)
+        alpha = decode_heading(heading, self.num_heading_bins)
         yaw = alpha_to_yaw(alpha, centers[..., 0], centers[..., 2])
         return dict(
             centers_2d=c2d,
