@@ -173,7 +173,9 @@ class GUPNetOnnxCore(OnnxCore):
             cells=outputs['topk_cells'].reshape(-1, 2).long(),
         )
         roi = {name: outputs[name].reshape(bsz * k, *shape) for name, shape in _ROI_OUTPUTS.items()}
-        P = network_input_projection(batch_img_metas, outputs['depth'].dtype)[b]
+        P = network_input_projection(
+            batch_img_metas, outputs['depth'].dtype, down_ratio=self.head.stride
+        )[b]
         return self.head.boxes_from_rois(
             peaks, roi, P, batch_img_metas, self.head.test_cfg['score_thr']
         )

@@ -290,7 +290,7 @@ class MoGDEGUPNetHead(BaseMono3DDenseHead):
         """
         per_image = []
         metas = [sample.metainfo for sample in batch_data_samples]
-        cam2img = network_input_projection(metas, like.dtype, like.device)
+        cam2img = network_input_projection(metas, like.dtype, like.device, down_ratio=self.stride)
         for i, sample in enumerate(batch_data_samples):
             gt3d, gt2d = sample.gt_instances_3d, sample.gt_instances
             boxes3d = gt3d.bboxes_3d
@@ -413,7 +413,9 @@ class MoGDEGUPNetHead(BaseMono3DDenseHead):
         """
         cfg = dict(self.test_cfg, **(cfg or {}))
         peaks = self.select_peaks(heatmap, offset_2d, size_2d, cfg)
-        P = network_input_projection(batch_img_metas, heatmap.dtype, heatmap.device)
+        P = network_input_projection(
+            batch_img_metas, heatmap.dtype, heatmap.device, down_ratio=self.stride
+        )
         P = P.index_select(0, peaks['batch_idx'])
         roi = self.roi_forward(feat, peaks['batch_idx'], peaks['boxes'], peaks['labels'], P)
         return self.boxes_from_rois(peaks, roi, P, batch_img_metas, cfg['score_thr'])

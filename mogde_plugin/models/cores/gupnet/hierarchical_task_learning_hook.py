@@ -9,8 +9,8 @@ import torch
 from mmdet3d.registry import HOOKS
 from mmengine.dist import all_reduce
 from mmengine.hooks import Hook
-from mmengine.model import is_model_wrapper
 
+from ..hook_utils import runner_head, unwrapped_model
 from .hierarchical_task_learning import GUPNET_TASK_GRAPH, htl_weights
 
 __all__ = ['MoGDEHierarchicalTaskLearningHook']
@@ -69,17 +69,12 @@ class MoGDEHierarchicalTaskLearningHook(Hook):
 
     # ------------------------------------------------------------------ helpers
     def _model(self, runner):
-        return runner.model.module if is_model_wrapper(runner.model) else runner.model
+        return unwrapped_model(runner)
 
     def _head(self, runner):
-        model = self._model(runner)
-        head = getattr(model, self.head, None)
-        if head is None or not hasattr(head, 'task_weights'):
-            raise AttributeError(
-                f'{type(self).__name__}: model.{self.head} is missing or has no task_weights '
-                f'(got {type(head).__name__})'
-            )
-        return head
+        return runner_head(
+            runner, self.head, 'task_weights', type(self).__name__, 'has no task_weights'
+        )
 
     def _raw(self, outputs: Mapping) -> np.ndarray:
         missing = [t for t in self.tasks if f'raw_{t}' not in outputs]

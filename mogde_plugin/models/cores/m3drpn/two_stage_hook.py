@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from mmdet3d.registry import HOOKS
 from mmengine.hooks import Hook
-from mmengine.model import is_model_wrapper
 from mmengine.optim import OptimWrapper
+
+from ..hook_utils import runner_head
 
 __all__ = ['MoGDEM3DRPNTwoStageHook']
 
@@ -40,14 +41,13 @@ class MoGDEM3DRPNTwoStageHook(Hook):
         self.head = head
 
     def _head(self, runner):
-        model = runner.model.module if is_model_wrapper(runner.model) else runner.model
-        head = getattr(model, self.head, None)
-        if head is None or not hasattr(head, 'init_depth_aware_from_global'):
-            raise AttributeError(
-                f'{type(self).__name__}: model.{self.head} is missing or is no M3D-RPN head '
-                f'(got {type(head).__name__})'
-            )
-        return head
+        return runner_head(
+            runner,
+            self.head,
+            'init_depth_aware_from_global',
+            type(self).__name__,
+            'is no M3D-RPN head',
+        )
 
     def before_train(self, runner) -> None:
         """Warm-up model until ``warmup_iters``."""

@@ -184,7 +184,9 @@ class MoGDEMonoPairHead(BaseMono3DDenseHead):
             targets concatenated over the batch.
         """
         per_image = []
-        cam2img = network_input_projection(batch_img_metas, torch.float64)
+        cam2img = network_input_projection(
+            batch_img_metas, torch.float64, down_ratio=self.bbox_coder.stride
+        )
         for i, (gt3d, gt2d, meta) in enumerate(
             zip(batch_gt_instances_3d, batch_gt_instances, batch_img_metas)
         ):
@@ -422,7 +424,9 @@ class MoGDEMonoPairHead(BaseMono3DDenseHead):
         ``rescale`` is unused (3D boxes do not depend on the image scale)."""
         cfg = dict(self.test_cfg, **(cfg or {}))
         heat = preds['heatmap']
-        cam2img = network_input_projection(batch_img_metas, heat.dtype, heat.device)
+        cam2img = network_input_projection(
+            batch_img_metas, heat.dtype, heat.device, down_ratio=self.bbox_coder.stride
+        )
         out = self.decode_batch(preds, cam2img, cfg)
         return self.instances_from_decoded(out, batch_img_metas, cfg['score_thr'])
 

@@ -270,3 +270,46 @@ def test_score_is_gupnets_hand_worked() -> None:
     assert head.bbox_coder.decode_score(
         torch.tensor([0.8]), torch.tensor([2 * math.log(0.5)])
     ).item() == pytest.approx(0.48522453, abs=1e-7)
+
+
+def test_predict_reads_the_camera_of_a_stock_affine_resize() -> None:
+    """Metas of mmdet3d's stock AffineResize (no ``input_cam2img``, ``trans_mat`` to the
+    stride-4 output): the head derives the input camera with its own stride as the down
+    ratio. Unaugmented 1242x375 -> 1280x384: s = 1280 / 1242 and the centre maps to the
+    output centre, so K' = diag(s, s, 1) K + the shift (640 - s 621, 192 - s 187.5)."""
+    head = MoGDEGUPNetHead(in_channels=2, feat_channels=8, test_cfg=dict(topk=1, score_thr=0.0))
+    heatmap = torch.full((1, 3, 4, 5), -9.0)
+    heatmap[0, 2, 1, 3] = math.log(4.0)
+    zeros = torch.zeros(1, 2, 4, 5)
+    seen = []
+
+    def fixed_roi(feat, batch_idx, boxes, labels, cam2img):
+        seen.append(cam2img)
+        return dict(
+            depth=torch.tensor([20.0]),
+            depth_log_var=torch.zeros(1),
+            offset_3d=torch.tensor([[0.5, 0.5]]),
+            size_offset=torch.zeros(1, 3),
+            h3d_log_var=torch.zeros(1),
+            heading=torch.zeros(1, 24),
+        )
+
+    head.roi_forward = fixed_roi
+    f, cx, cy = 721.5377, 609.5593, 172.854
+    P0 = [[f, 0.0, cx, 0.0], [0.0, f, cy, 0.0], [0.0, 0.0, 1.0, 0.0]]
+    so = 320 / 1242  # trans_mat: to the 320x96 output
+    trans_mat = [[so, 0.0, 160 - so * 621.0], [0.0, so, 48 - so * 187.5], [0.0, 0.0, 1.0]]
+    meta = dict(
+        cam2img=P0,
+        ori_shape=(375, 1242),
+        img_shape=(384, 1280, 3),
+        trans_mat=trans_mat,
+        affine_aug=False,
+        box_type_3d=CameraInstance3DBoxes,
+    )
+    head.predict_by_feat(heatmap, zeros, zeros, torch.zeros(1, 2, 4, 5), [meta])
+    s = 1280 / 1242
+    want = torch.tensor(
+        [[s * f, 0.0, s * cx + 640 - s * 621.0], [0.0, s * f, s * cy + 192 - s * 187.5]]
+    )
+    torch.testing.assert_close(seen[0][0, :2, :3].double(), want.double(), atol=1e-3, rtol=0)
