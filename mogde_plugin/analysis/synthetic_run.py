@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 from mogde_plugin.analysis.config_variants import set_max_iters
-from mogde_plugin.analysis.records import load_average, machine_info, write_text
+from mogde_plugin.analysis.records import git_commit, load_average, machine_info, write_text
 from mogde_plugin.analysis.synthetic_benchmark import (
     benchmark_report,
     config_pair_differences,
@@ -39,7 +39,13 @@ from mogde_plugin.analysis.synthetic_benchmark import (
     report_markdown,
     synthetic_meta_mismatches,
 )
-from mogde_plugin.analysis.synthetic_workers import reusable_checkpoint, run_all, say
+from mogde_plugin.analysis.synthetic_workers import (
+    REUSE_KEY_FILE,
+    reusable_checkpoint,
+    reuse_key,
+    run_all,
+    say,
+)
 from mogde_plugin.utils import data_paths
 
 __all__ = [
@@ -379,6 +385,8 @@ def _plan_tasks(
     train_cfgs: Sequence[Any],
     val_roots: dict[float, Path],
     iters: int,
+    train_folder: Path,
+    commit: Optional[str],
 ) -> list[dict[str, Any]]:
     """One :func:`~mogde_plugin.analysis.synthetic_workers.run_model` task per config: its
     dumped train config, its test configs."""
@@ -387,8 +395,12 @@ def _plan_tasks(
         run_dir = runs[name]
         run_dir.mkdir(parents=True, exist_ok=True)
         text = cfg.pretty_text
-        reuse = reusable_checkpoint(run_dir, text, iters) if settings.reuse_checkpoints else None
+        key = reuse_key(train_folder, commit)
+        reuse = (
+            reusable_checkpoint(run_dir, text, iters, key) if settings.reuse_checkpoints else None
+        )
         (run_dir / 'train_config.py').write_text(text)
+        (run_dir / REUSE_KEY_FILE).write_text(json.dumps(key, indent=1, sort_keys=True))
         variants: list[Optional[str]] = [None] + (list(settings.pose_variants) if k == 1 else [])
         tests = []
         for variant in variants:
@@ -479,7 +491,9 @@ def run_benchmark(settings: BenchmarkSettings) -> BenchmarkResult:
         say(f'{f["folder"]}: {how}, converted in {f["convert_s"]:.1f} s')
 
     # 2. + 3. train and test, one process per config
-    tasks = _plan_tasks(settings, names, runs, train_cfgs, val_roots, iters)
+    tasks = _plan_tasks(
+        settings, names, runs, train_cfgs, val_roots, iters, work / 'data' / 'train', git_commit()
+    )
     results = run_all(tasks, settings.jobs)
 
     # 4. report

@@ -9,6 +9,7 @@ output in ``<run dir>/console.log``.
 from __future__ import annotations
 
 import concurrent.futures
+import json
 import multiprocessing
 import os
 import sys
@@ -79,16 +80,40 @@ def run_model(task: dict[str, Any]) -> dict[str, Any]:
     return dict(name=task['name'], checkpoint=str(checkpoint), train_s=train_s, tests=tests)
 
 
-def reusable_checkpoint(run_dir: Path, train_cfg_text: str, iters: int) -> Optional[Path]:
+#: the file beside ``train_config.py`` that holds what else a reused training must match
+REUSE_KEY_FILE = 'reuse_key.json'
+
+
+def reuse_key(train_folder: Path, commit: Optional[str]) -> dict[str, Any]:
+    """What a training depends on beyond its config text: the training data's generator
+    metadata (``synthetic_meta.json``: sizes, pose sigma, seed, label source ...) and the code's
+    commit (None outside a git checkout: then nothing is ever reused)."""
+    from mogde_plugin.datasets.synthetic_kitti import META_FILE
+
+    meta_path = Path(train_folder) / META_FILE
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else None
+    return {'data': meta, 'commit': commit}
+
+
+def reusable_checkpoint(
+    run_dir: Path, train_cfg_text: str, iters: int, key: Optional[dict[str, Any]] = None
+) -> Optional[Path]:
     """The final checkpoint of an earlier training of the same config in ``run_dir``, or None.
 
-    Reused only when the ``train_config.py`` dumped there is the one this run would write and
-    ``last_checkpoint`` names ``iter_<iters>.pth``.
+    Reused only when the ``train_config.py`` dumped there is the one this run would write, the
+    :data:`REUSE_KEY_FILE` there equals ``key`` (:func:`reuse_key`: the same training data and
+    the same code; a key with no commit or no data never matches), and ``last_checkpoint``
+    names ``iter_<iters>.pth``.
     """
     from mogde_plugin.analysis.sweep import last_checkpoint
 
     dumped = run_dir / 'train_config.py'
     if not dumped.is_file() or dumped.read_text() != train_cfg_text:
+        return None
+    if key is None or key.get('commit') is None or key.get('data') is None:
+        return None
+    key_file = run_dir / REUSE_KEY_FILE
+    if not key_file.is_file() or json.loads(key_file.read_text()) != key:
         return None
     try:
         ckpt = last_checkpoint(run_dir)

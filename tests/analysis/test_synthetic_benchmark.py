@@ -32,7 +32,7 @@ from mogde_plugin.analysis.synthetic_benchmark import (
     report_markdown,
     synthetic_meta_mismatches,
 )
-from mogde_plugin.analysis.synthetic_workers import reusable_checkpoint
+from mogde_plugin.analysis.synthetic_workers import REUSE_KEY_FILE, reusable_checkpoint, reuse_key
 from mogde_plugin.utils.data_paths import repo_root
 
 REPO = repo_root()
@@ -457,15 +457,42 @@ def test_run_reuses_only_the_final_checkpoint_of_the_same_training(tmp_path: Pat
     run_dir = tmp_path / 'run'
     run_dir.mkdir()
     text = "model = dict(type='X')\n"
-    assert reusable_checkpoint(run_dir, text, 4) is None  # nothing trained yet
+    key = {'data': {'config': {'num': 4}}, 'commit': 'abc'}
+    assert reusable_checkpoint(run_dir, text, 4, key) is None  # nothing trained yet
     (run_dir / 'train_config.py').write_text(text)
+    (run_dir / REUSE_KEY_FILE).write_text(json.dumps(key))
     (run_dir / 'iter_4.pth').write_bytes(b'weights')
     (run_dir / 'last_checkpoint').write_text(str(run_dir / 'iter_4.pth'))
-    assert reusable_checkpoint(run_dir, text, 4) == run_dir / 'iter_4.pth'
-    assert reusable_checkpoint(run_dir, text + '# other\n', 4) is None  # another config
-    assert reusable_checkpoint(run_dir, text, 8) is None  # not the final iteration
+    assert reusable_checkpoint(run_dir, text, 4, key) == run_dir / 'iter_4.pth'
+    assert reusable_checkpoint(run_dir, text + '# other\n', 4, key) is None  # another config
+    assert reusable_checkpoint(run_dir, text, 8, key) is None  # not the final iteration
+    assert reusable_checkpoint(run_dir, text, 4, dict(key, commit='def')) is None  # other code
+    assert reusable_checkpoint(run_dir, text, 4, dict(key, commit=None)) is None  # no commit
+    assert reusable_checkpoint(run_dir, text, 4) is None  # no key: never reused
     (run_dir / 'last_checkpoint').write_text(str(run_dir / 'gone.pth'))
-    assert reusable_checkpoint(run_dir, text, 4) is None  # names a missing file
+    assert reusable_checkpoint(run_dir, text, 4, key) is None  # names a missing file
+
+
+def test_changing_any_data_option_changes_the_reuse_key(tmp_path: Path) -> None:
+    """The training data's generator options are in the key: the same config text over a
+    folder regenerated with other options (the folder path is the same) does not reuse."""
+    asked = dict(
+        num=2, first=0, val_fraction=0.0, pose_sigma=1.0, seed=0, size=(64, 32),
+        label_dir=EMBEDDED / 'training' / 'label_2', workers=1,
+    )  # fmt: skip
+    folder = tmp_path / 'train'
+    run.prepare_folder(folder, 'train', **asked)
+    base = reuse_key(folder, 'abc')
+    assert base['data'] is not None and base == reuse_key(folder, 'abc')
+    other_labels = tmp_path / 'other_labels'  # another label source: the frames in reverse
+    other_labels.mkdir()
+    for i, src in enumerate(sorted((EMBEDDED / 'training' / 'label_2').glob('*.txt'))[::-1]):
+        (other_labels / f'{i:06d}.txt').write_text(src.read_text())
+    changes = [('num', 3), ('pose_sigma', 3.0), ('seed', 1), ('size', (96, 32))]
+    for option, value in [*changes, ('label_dir', other_labels)]:
+        run.prepare_folder(folder, 'train', **dict(asked, **{option: value}))
+        assert reuse_key(folder, 'abc') != base, option
+    assert reuse_key(tmp_path / 'nothing', 'abc')['data'] is None
 
 
 def test_run_pose_variant_switches_only_the_gde_pose(tmp_path: Path) -> None:

@@ -106,7 +106,8 @@ def parse_args(
         '--reuse-checkpoints',
         action='store_true',
         help='skip a training whose work dir already holds the final checkpoint of the same '
-        'training config (same data, iterations, seed), and test that checkpoint',
+        'training config, training data (its synthetic_meta.json) and code commit, and test '
+        'that checkpoint',
     )
     parser.add_argument('--out', default=None, help='write the markdown report here')
     parser.add_argument('--json', default=None, help='write the JSON report here')
