@@ -19,12 +19,12 @@ instead of ``g' + h/2 R e_y``, so its distance to the rotated ground plane chang
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 import torch
-from mmdet3d.structures import CameraInstance3DBoxes
+from mmdet3d.structures import BaseInstance3DBoxes, CameraInstance3DBoxes
 
 from mogde_plugin.geometry.camera import (
     project_points,
@@ -38,6 +38,8 @@ from .camera import image_name, split_projection
 __all__ = [
     'BBOX_MODES',
     'INSTANCE_KEYS',
+    'instance_arrays',
+    'keep_instances',
     'MIN_CORNER_DEPTH',
     'ROTATION_ATOL',
     'box_corners_2d',
@@ -201,15 +203,7 @@ def move_instances_with_camera(
     """
     if bbox_mode not in BBOX_MODES:
         raise ValueError(f'{who}: bbox_mode must be one of {BBOX_MODES}, got {bbox_mode!r}')
-    present = [k for k in INSTANCE_KEYS if k in results]
-    if not present:
-        return
-    lengths = {k: len(results[k]) for k in present}
-    if len(set(lengths.values())) != 1:
-        raise ValueError(
-            f'{who}: per-instance arrays of {image_name(results)} have different lengths {lengths}'
-        )
-    n = next(iter(lengths.values()))
+    present, n = instance_arrays(results, who)
     if n == 0:
         return
     H = rotation_homography(np.asarray(K, dtype=np.float64), np.asarray(R, dtype=np.float64))
@@ -263,13 +257,36 @@ def move_instances_with_camera(
             keep &= ~(ok & ((b_new[:, 2] <= b_new[:, 0]) | (b_new[:, 3] <= b_new[:, 1])))
         keep &= (new[:, 2] > new[:, 0]) & (new[:, 3] > new[:, 1])
         results['gt_bboxes'] = new.astype(np.asarray(results['gt_bboxes']).dtype)
-    if not keep.all():
-        for key in present:
-            value = results[key]
-            if isinstance(value, CameraInstance3DBoxes):
-                value.tensor = value.tensor[torch.from_numpy(keep)]
-            else:
-                results[key] = value[keep]
+    keep_instances(results, present, keep)
+
+
+def instance_arrays(results: Mapping[str, Any], who: str) -> Tuple[list, int]:
+    """The per-instance arrays of ``results`` (:data:`INSTANCE_KEYS` present) and their one
+    length (0 when there are none).
+
+    Raises:
+        ValueError: the arrays have different lengths.
+    """
+    present = [k for k in INSTANCE_KEYS if k in results]
+    lengths = {k: len(results[k]) for k in present}
+    if len(set(lengths.values())) > 1:
+        raise ValueError(
+            f'{who}: per-instance arrays of {image_name(results)} have different lengths {lengths}'
+        )
+    return present, next(iter(lengths.values()), 0)
+
+
+def keep_instances(results: Dict[str, Any], keys: Sequence[str], keep: np.ndarray) -> None:
+    """Keep the instances where ``keep`` (``(N,)`` bool) is true in every array of ``keys``
+    (3D boxes are changed in place)."""
+    if keep.all():
+        return
+    for key in keys:
+        value = results[key]
+        if isinstance(value, BaseInstance3DBoxes):
+            value.tensor = value.tensor[torch.from_numpy(keep)]
+        else:
+            results[key] = value[keep]
 
 
 def _rotation_was_applied(data_sample: Mapping[str, Any]) -> bool:

@@ -23,12 +23,10 @@ the package's converter stores in every ``cam_instances`` record (``truncated``,
 from __future__ import annotations
 
 import numpy as np
-import torch
 from mmcv.transforms import BaseTransform
 from mmdet3d.registry import TRANSFORMS
-from mmdet3d.structures import BaseInstance3DBoxes
 
-from mogde_plugin.structures.boxes import INSTANCE_KEYS
+from mogde_plugin.structures.boxes import instance_arrays, keep_instances
 from mogde_plugin.structures.camera import image_name
 
 __all__ = ['LABEL_FIELDS', 'MoGDEGUPNetObjectFilter', 'gupnet_unknown_level']
@@ -86,14 +84,7 @@ class MoGDEGUPNetObjectFilter(BaseTransform):
             The results with the kept objects.
         """
         who = type(self).__name__
-        present = [key for key in INSTANCE_KEYS if key in results]
-        lengths = {key: len(results[key]) for key in present}
-        if len(set(lengths.values())) > 1:
-            raise ValueError(
-                f'{who}: per-instance arrays of {image_name(results)} have different lengths '
-                f'{lengths}'
-            )
-        n = next(iter(lengths.values()), 0)
+        present, n = instance_arrays(results, who)
         if n == 0:
             return results
         ann_info = results.get('ann_info', {})
@@ -110,10 +101,5 @@ class MoGDEGUPNetObjectFilter(BaseTransform):
                     f'{len(ann_info[key])}: put {who} right after LoadAnnotations3D'
                 )
         keep = ~gupnet_unknown_level(*(ann_info[key] for key in LABEL_FIELDS))
-        if keep.all():
-            return results
-        for key in present:
-            value = results[key]
-            mask = torch.from_numpy(keep) if isinstance(value, BaseInstance3DBoxes) else keep
-            results[key] = value[mask]
+        keep_instances(results, present, keep)
         return results
