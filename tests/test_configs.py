@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 from mmengine.config import Config
 
+from mogde_plugin.analysis.config_pairs import PAIR_MODEL_KEYS, PAIR_SHARED_KEYS
 from mogde_plugin.analysis.config_variants import overfit_variant, perturbed_pose_variant
-from mogde_plugin.analysis.synthetic_benchmark import PAIR_MODEL_KEYS, PAIR_SHARED_KEYS
 from mogde_plugin.utils.data_paths import repo_root
 
 ROOT = repo_root()

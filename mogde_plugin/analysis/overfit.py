@@ -287,11 +287,13 @@ def format_report_table(
 
     Columns: Car AP40 3D and BEV at easy / moderate / hard, mean / median depth error (m),
     matched / ground-truth cars, mean pitch / roll error (degrees). Rows: the ceiling (the
-    same frames for every run), then ``<name> before`` and ``<name> after`` for each run.
+    same frames for every run), then ``<name> before`` and ``<name> after`` for each run, and
+    ``<name> after:<key>=<value>`` for each of its ``also_scored`` entries.
 
     Args:
         ceiling: `ceiling_ap` of the frames.
-        runs: per config a dict with ``name`` and ``before`` / ``after`` scores, each with
+        runs: per config a dict with ``name``, ``before`` / ``after`` scores and optionally
+            ``also_scored`` (tag -> scores), each with
             ``car_ap40`` (`car_ap_table`), ``depth`` (`depth_error_summary`) and ``pose``
             (`pose_error_summary`).
         iou: ``'strict'`` (Car IoU 0.7) or ``'loose'`` (0.5).
@@ -312,8 +314,9 @@ def format_report_table(
 
     lines.append('| ceiling | ' + ' | '.join(ap_cells(ceiling) + ['-', '-', '-']) + ' |')
     for run in runs:
-        for stage in ('before', 'after'):
-            block = run[stage]
+        stages = [('before', run['before']), ('after', run['after'])]
+        stages += list(run.get('also_scored', {}).items())
+        for stage, block in stages:
             dep, pose = block['depth'], block['pose']
             extra = [
                 f'{format_value(dep["mean_abs_depth_error_m"], 3)} / '

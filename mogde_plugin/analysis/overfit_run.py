@@ -9,14 +9,19 @@ config (``projects/<Core>/configs/*_kitti-mini-cpu.py``) turned into its overfit
 :func:`mogde_plugin.analysis.config_variants.overfit_variant` (no augmentation, iteration-based
 schedule, train = evaluation set), then pointed at the frames (`build_config`).
 `OverfitScoreHook` scores the frames right after the weights are initialised (BEFORE) and
-after the last iteration (AFTER) with ``MoGDEKittiMetric`` (`score_frames`).
+after the last iteration (AFTER) with ``MoGDEKittiMetric`` (`score_frames`), and AFTER again
+under each head test-setting override asked for (``also_score``, e.g. MonoPair's
+``adjust_locations=False``).
+
+The configs must differ only in the MoGDE parts (`comparison_differences`: the tool refuses
+others before training), and every run records its first iterations' sample ids and
+augmentation draws (`DrawRecordHook`); a run whose record differs from the first run's stops.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
-import logging
 import math
 import tempfile
 import time
@@ -31,7 +36,9 @@ from mmengine.hooks import Hook
 from mmengine.logging import print_log
 from mmengine.runner import Runner
 
+from mogde_plugin.analysis.config_pairs import comparison_differences
 from mogde_plugin.analysis.config_variants import overfit_variant
+from mogde_plugin.analysis.draw_record import DrawRecordHook
 from mogde_plugin.analysis.overfit import (
     IOU_LEVELS,
     NO_POSE_SOURCES,
@@ -45,6 +52,7 @@ from mogde_plugin.analysis.overfit import (
 )
 from mogde_plugin.analysis.records import machine_info, write_text
 from mogde_plugin.datasets.kitti_converter import create_kitti_infos
+from mogde_plugin.models.cores.hook_utils import unwrapped_model
 from mogde_plugin.utils import data_paths
 
 __all__ = [
@@ -53,11 +61,13 @@ __all__ = [
     'REPORT_SUFFIXES',
     'OverfitScoreHook',
     'OverfitSettings',
+    'also_score_name',
     'build_config',
     'default_frames',
     'exit_status',
     'frame_missing',
     'make_data_root',
+    'parse_also_score',
     'report_markdown',
     'run_config',
     'run_names',
@@ -103,9 +113,13 @@ class OverfitSettings:
         threads: torch CPU threads (0: leave torch's setting).
         eval_interval: also score every N iterations (0: off).
         out: report files (`REPORT_SUFFIXES`).
+        also_score: head test settings to score AFTER again under, each a ``(key, value)``
+            of the head's ``test_cfg`` (e.g. ``('adjust_locations', False)``).
+        draw_iters: iterations whose sample ids and draws are recorded and compared.
 
     Raises:
-        ValueError: a report name without a known suffix, a missing config, ``iters < 1``.
+        ValueError: a report name without a known suffix, a missing config, ``iters < 1``,
+            ``draw_iters < 1``.
     """
 
     configs: tuple[Path, ...] = DEFAULT_CONFIGS
@@ -119,8 +133,12 @@ class OverfitSettings:
     threads: int = 1
     eval_interval: int = 0
     out: tuple[Path, ...] = ()
+    also_score: tuple[tuple[str, Any], ...] = ()
+    draw_iters: int = 8
 
     def __post_init__(self) -> None:
+        if self.draw_iters < 1:
+            raise ValueError(f'--draw-iters must be >= 1, got {self.draw_iters}')
         for out in self.out:
             if Path(out).suffix not in REPORT_SUFFIXES:
                 raise ValueError(f'--out {out}: the file name must end in one of {REPORT_SUFFIXES}')
@@ -349,11 +367,13 @@ class OverfitScoreHook(Hook):
         evaluator_cfg: dict,
         interval: int = 0,
         no_pose_sources: Sequence[str] = NO_POSE_SOURCES,
+        also_score: Sequence[tuple[str, Any]] = (),
     ) -> None:
         self.dataloader = dataloader
         self.evaluator_cfg = evaluator_cfg
         self.interval = int(interval)
         self.no_pose_sources = tuple(no_pose_sources)
+        self.also_score = tuple(also_score)
         self.progress: list[dict[str, Any]] = []
         self.scores: dict[str, dict[str, Any]] = {}
         self.gt_annos: list[dict] = []
@@ -383,11 +403,53 @@ class OverfitScoreHook(Hook):
             self.train_start += time.perf_counter() - t0  # scoring is not training time
 
     def after_train(self, runner: Runner) -> None:
-        """Stop the training clock; score the trained model."""
+        """Stop the training clock; score the trained model, also under each ``also_score``."""
         self.train_seconds = time.perf_counter() - self.train_start
         self.scores['after'], _ = score_frames(
             runner, self.dataloader, self.evaluator_cfg, 'after', self.no_pose_sources
         )
+        head = getattr(unwrapped_model(runner), 'bbox_head', None)
+        for key, value in self.also_score:
+            if head is None or not isinstance(getattr(head, 'test_cfg', None), dict):
+                raise AttributeError(f'also_score {key}: the model has no bbox_head.test_cfg')
+            if key not in head.test_cfg:
+                raise KeyError(
+                    f'also_score {key}: not a test setting of {type(head).__name__} '
+                    f'(it has {sorted(head.test_cfg)})'
+                )
+            kept = head.test_cfg[key]
+            head.test_cfg[key] = value
+            try:
+                tag = also_score_name(key, value)
+                self.scores[tag], _ = score_frames(
+                    runner, self.dataloader, self.evaluator_cfg, tag, self.no_pose_sources
+                )
+            finally:
+                head.test_cfg[key] = kept
+
+
+def also_score_name(key: str, value: Any) -> str:
+    """The report key of the AFTER scores under a head test setting: ``after:<key>=<value>``."""
+    return f'after:{key}={value}'
+
+
+def parse_also_score(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of the command line as ``(key, value)``; the value read as a Python
+    literal (``False``, ``0.3``), else kept as text.
+
+    Raises:
+        ValueError: no ``=`` or an empty key.
+    """
+    import ast
+
+    key, eq, value = text.partition('=')
+    if not eq or not key.strip():
+        raise ValueError(f'--also-score {text!r}: expected KEY=VALUE, e.g. adjust_locations=False')
+    try:
+        parsed = ast.literal_eval(value.strip())
+    except (ValueError, SyntaxError):
+        parsed = value.strip()
+    return key.strip(), parsed
 
 
 def run_names(configs: Sequence[Path]) -> list[str]:
@@ -398,9 +460,19 @@ def run_names(configs: Sequence[Path]) -> list[str]:
 
 
 def run_config(
-    name: str, config: Path, cfg: Config, eval_interval: int
+    name: str,
+    config: Path,
+    cfg: Config,
+    eval_interval: int,
+    also_score: Sequence[tuple[str, Any]] = (),
+    draw_iters: int = 8,
+    reference_draws: Optional[Sequence[Sequence[dict]]] = None,
 ) -> tuple[dict[str, Any], list[dict]]:
-    """Train one built config, scoring before and after; the run's report and ground truth."""
+    """Train one built config, scoring before and after; the run's report and ground truth.
+
+    The report's ``draws`` are the sample ids and draws of its first ``draw_iters`` iterations
+    (`DrawRecordHook`); with ``reference_draws`` training stops (RuntimeError) once they differ.
+    """
     # The frames are scored by OverfitScoreHook, not by the runner's validation loop.
     eval_loader_cfg, evaluator_cfg = cfg.val_dataloader, cfg.val_evaluator
     settings = run_settings(cfg)
@@ -411,8 +483,10 @@ def run_config(
     no_pose = tuple(NO_POSE_SOURCES) + tuple(gde.get('ignore_pose_sources', ()))
     runner = Runner.from_cfg(cfg)
     loader = runner.build_dataloader(eval_loader_cfg)
-    hook = OverfitScoreHook(loader, evaluator_cfg, eval_interval, no_pose)
+    hook = OverfitScoreHook(loader, evaluator_cfg, eval_interval, no_pose, also_score)
     runner.register_hook(hook)
+    draws = DrawRecordHook(draw_iters, reference_draws, name)
+    runner.register_hook(draws)
     wall0 = time.perf_counter()
     runner.train()
     wall = time.perf_counter() - wall0
@@ -430,7 +504,9 @@ def run_config(
         loss_last_mean=trend[1] if trend else None,
         before=hook.scores['before'],
         after=hook.scores['after'],
+        also_scored={k: v for k, v in hook.scores.items() if k not in ('before', 'after')},
         progress=hook.progress,
+        draws=draws.record,
     )
     return report, hook.gt_annos
 
@@ -476,17 +552,24 @@ def run_overfit(settings: OverfitSettings) -> dict[str, Any]:
             )
             for i, c in enumerate(configs)
         ]
-        compared = [run_settings(c) for c in cfgs]
-        if any(s != compared[0] for s in compared[1:]):
-            print_log(
-                'the configs differ in their training settings, so the comparison measures more '
-                f'than the model: {dict(zip(map(shown_path, configs), compared))}',
-                logger='current',
-                level=logging.WARNING,
+        names = run_names(configs)
+        why = comparison_differences(cfgs, names)
+        if why:
+            raise ValueError(
+                '--configs: these runs would differ outside the MoGDE parts, so the comparison '
+                f'would measure more than MoGDE: {"; ".join(why)}'
             )
         runs, gts = [], None
-        for name, config, cfg in zip(run_names(configs), configs, cfgs):
-            run, run_gts = run_config(name, config, cfg, settings.eval_interval)
+        for name, config, cfg in zip(names, configs, cfgs):
+            run, run_gts = run_config(
+                name,
+                config,
+                cfg,
+                settings.eval_interval,
+                settings.also_score,
+                settings.draw_iters,
+                runs[0]['draws'] if runs else None,
+            )
             runs.append(run)
             gts = gts if gts is not None else run_gts
     return dict(

@@ -4,9 +4,10 @@
   the date and the repository's git commit: the ``machine`` / ``meta`` block of every report
   a tool writes;
 - `load_average`: the 1 / 5 / 15 minute load average as text (``loadavg_end`` at the end);
-- `git_commit`: the commit the repository is checked out at;
+- `git_commit`: the commit the repository is checked out at; `git_uncommitted`: the files of
+  the package, configs and projects that differ from it;
 - `tool_command`: the command line that wrote a report, as it would be typed;
-- `write_text`: a report file written, its folder made first.
+- `write_text`: a report file written whole or not at all, its folder made first.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from mogde_plugin.utils import data_paths
 __all__ = [
     'MACHINE_KEYS',
     'git_commit',
+    'git_uncommitted',
     'load_average',
     'machine_info',
     'tool_command',
@@ -44,8 +46,11 @@ MACHINE_KEYS = (
     'mmdet',
     'mmdet3d',
     'git_commit',
+    'git_uncommitted',
     'date',
 )
+#: the folders whose uncommitted changes `git_uncommitted` lists (the code a run imports)
+CODE_FOLDERS = ('mogde_plugin', 'configs', 'projects', 'tools')
 
 
 def load_average() -> str:
@@ -80,6 +85,25 @@ def git_commit(repo: Optional[os.PathLike | str] = None) -> Optional[str]:
     return done.stdout.strip() or None
 
 
+def git_uncommitted(repo: Optional[os.PathLike | str] = None) -> Optional[list[str]]:
+    """The files under `CODE_FOLDERS` that differ from the checked-out commit (modified,
+    added, deleted or untracked, as ``git status --porcelain`` lists them), sorted; ``[]``
+    for a clean checkout, None outside a git checkout or without git."""
+    where = str(repo if repo is not None else data_paths.repo_root())
+    try:
+        done = subprocess.run(
+            ['git', 'status', '--porcelain', '--untracked-files=all', '--', *CODE_FOLDERS],
+            cwd=where,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    files = {line[3:].split(' -> ')[-1] for line in done.stdout.splitlines() if len(line) > 3}
+    return sorted(f for f in files if not f.endswith('.pyc') and '__pycache__' not in f)
+
+
 def machine_info() -> dict[str, Any]:
     """The machine and software a report's figures were measured with.
 
@@ -87,7 +111,8 @@ def machine_info() -> dict[str, Any]:
         ``{key: value}`` for every key of `MACHINE_KEYS`: ``cpu_model`` (`cpu_model`),
         ``cpu_count`` (``os.cpu_count()``), ``loadavg_start`` (`load_average` now),
         ``platform``, ``python``, the ``torch`` / ``mmcv`` / ``mmengine`` / ``mmdet`` /
-        ``mmdet3d`` versions, ``git_commit`` (`git_commit`, None when unknown) and ``date``
+        ``mmdet3d`` versions, ``git_commit`` (`git_commit`, None when unknown),
+        ``git_uncommitted`` (`git_uncommitted`) and ``date``
         (``'YYYY-MM-DD HH:MM UTC'``).
     """
     import mmcv
@@ -108,6 +133,7 @@ def machine_info() -> dict[str, Any]:
         mmdet=mmdet.__version__,
         mmdet3d=mmdet3d.__version__,
         git_commit=git_commit(),
+        git_uncommitted=git_uncommitted(),
         date=datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),
     )
 
@@ -124,8 +150,18 @@ def tool_command(tool: str, argv: Sequence[str]) -> str:
 
 
 def write_text(path: os.PathLike | str, text: str) -> Path:
-    """Write ``text`` to ``path``, making its folder first; returns the path."""
+    """Write ``text`` to ``path``, making its folder first; returns the path.
+
+    The text goes to a temporary file beside ``path`` that is renamed onto it once written, so
+    ``path`` holds either its old content or all of ``text``, never part of it.
+    """
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
+    tmp = out.with_name(f'.{out.name}.{os.getpid()}.tmp')
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, out)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
     return out

@@ -18,8 +18,10 @@ that ``Runner.test()`` returns with ``MoGDEDistanceKittiMetric`` (keys such as
   but the counts (AP: positive means AP lost; errors: negative means the error grew);
 - `benchmark_report`, `report_markdown`, `report_json`: every (model, sigma), one table per
   figure group with a row per sigma and the models side by side, plus the drop tables;
-- `synthetic_meta_mismatches`: whether a generated folder is the one requested;
-- `config_pair_differences`: whether two configs are a baseline and its +MoGDE twin.
+- `synthetic_meta_mismatches`: whether a generated folder is the one requested.
+
+Whether two configs are a baseline and its +MoGDE twin is
+:func:`mogde_plugin.analysis.config_pairs.config_pair_differences`.
 
 A figure the metric leaves undefined is NaN (a bin without counted cars: "n/a (no objects)";
 a bin whose cars none was matched: "n/a (0/N matched)"); a figure a model does not have is
@@ -36,17 +38,13 @@ from collections.abc import Mapping, Sequence
 from typing import Any, Optional
 
 from mogde_plugin.analysis.overfit import IOU_LEVELS
-from mogde_plugin.analysis.robustness import has_mogde
 
 __all__ = [
     'ALL_DEPTHS',
     'AP_FIGURES',
-    'PAIR_SHARED_KEYS',
-    'PAIR_MODEL_KEYS',
     'PRED',
     'benchmark_report',
     'benchmark_row',
-    'config_pair_differences',
     'distance_bins',
     'figure_drops',
     'metric_value',
@@ -71,28 +69,6 @@ _BIN_DROP_FIGURES = ('ap_3d_strict', 'depth_abs_err_m')
 _POSE_FIGURES = ('pitch_abs_err_deg', 'roll_abs_err_deg')
 _BIN_KEY = re.compile(rf'(?:^|/){PRED}/Distance/([^/]+)/Car_depth_abs_err_m$')
 
-#: everything a config fixes besides the model: a +MoGDE twin leaves all of it unchanged
-PAIR_SHARED_KEYS = (
-    'train_dataloader',
-    'val_dataloader',
-    'test_dataloader',
-    'val_evaluator',
-    'test_evaluator',
-    'train_cfg',
-    'val_cfg',
-    'test_cfg',
-    'optim_wrapper',
-    'param_scheduler',
-    'randomness',
-    'default_hooks',
-    'custom_hooks',
-    'env_cfg',
-    'auto_scale_lr',
-    'load_from',
-    'resume',
-)
-#: the only model fields MoGDE adds or changes
-PAIR_MODEL_KEYS = ('type', 'gde', 'fusion', 'fusion_level')
 
 
 # --------------------------------------------------------------------------- figures
@@ -459,31 +435,3 @@ def synthetic_meta_mismatches(meta: Mapping[str, Any], **wanted: Any) -> list[st
 def _base_name(path: Any) -> str:
     """The base name of a path as the generator records it (trailing separators ignored)."""
     return re.split(r'[\\/]', str(path).rstrip('/\\'))[-1]
-
-
-def config_pair_differences(baseline: Mapping[str, Any], mogde: Mapping[str, Any]) -> list[str]:
-    """Why two loaded configs are not a baseline and its +MoGDE twin (empty: they are).
-
-    The twin must be a MoGDE detector (`has_mogde`) and the baseline not; every key of
-    `PAIR_SHARED_KEYS` and every model field outside `PAIR_MODEL_KEYS` must be equal.
-
-    Args:
-        baseline, mogde: mmengine ``Config`` objects (or dicts of the same layout).
-
-    Returns:
-        One line per difference, naming the key.
-    """
-    out = []
-    if has_mogde(baseline['model']):
-        out.append('the baseline is a MoGDE detector (it has a gde)')
-    if not has_mogde(mogde['model']):
-        out.append('the +MoGDE config is not a MoGDE detector (MoGDEMono3D with a gde)')
-    for key in PAIR_SHARED_KEYS:
-        if baseline.get(key) != mogde.get(key):
-            out.append(f'{key} differs')
-    base_model = {k: v for k, v in baseline['model'].items() if k not in PAIR_MODEL_KEYS}
-    mogde_model = {k: v for k, v in mogde['model'].items() if k not in PAIR_MODEL_KEYS}
-    for key in sorted(set(base_model) | set(mogde_model)):
-        if base_model.get(key) != mogde_model.get(key):
-            out.append(f'model.{key} differs')
-    return out

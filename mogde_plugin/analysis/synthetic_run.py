@@ -30,11 +30,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
 
+from mogde_plugin.analysis.config_pairs import config_pair_differences
 from mogde_plugin.analysis.config_variants import set_max_iters
 from mogde_plugin.analysis.records import git_commit, load_average, machine_info, write_text
 from mogde_plugin.analysis.synthetic_benchmark import (
     benchmark_report,
-    config_pair_differences,
     report_json,
     report_markdown,
     synthetic_meta_mismatches,

@@ -20,6 +20,7 @@ import torch
 from mogde_plugin.analysis.records import (
     MACHINE_KEYS,
     git_commit,
+    git_uncommitted,
     load_average,
     machine_info,
     tool_command,
@@ -78,3 +79,39 @@ def test_tool_command_round_trips_through_the_shell() -> None:
 def test_write_text_makes_the_folder(tmp_path) -> None:
     path = write_text(tmp_path / 'a' / 'b' / 'report.md', 'x\n')
     assert path.read_text() == 'x\n' and path == tmp_path / 'a' / 'b' / 'report.md'
+
+
+def test_git_uncommitted_lists_changed_code_files(tmp_path) -> None:
+    """A throw-away repository: clean, then one modified, one untracked and one file outside
+    the code folders (not listed)."""
+    if shutil.which('git') is None:
+        pytest.skip('git is not installed')
+    assert git_uncommitted(tmp_path) is None  # not a checkout
+    run = dict(cwd=tmp_path, capture_output=True, check=True)
+    subprocess.run(['git', 'init', '-q'], **run)
+    (tmp_path / 'mogde_plugin').mkdir()
+    (tmp_path / 'mogde_plugin' / 'a.py').write_text('x = 1\n')
+    (tmp_path / 'notes.txt').write_text('n\n')
+    subprocess.run(['git', 'add', '.'], **run)
+    subprocess.run(
+        ['git', '-c', 'user.name=t', '-c', 'user.email=t@t', 'commit', '-q', '-m', 'c'], **run
+    )
+    assert git_uncommitted(tmp_path) == []
+    (tmp_path / 'mogde_plugin' / 'a.py').write_text('x = 2\n')
+    (tmp_path / 'configs').mkdir()
+    (tmp_path / 'configs' / 'new.py').write_text('y = 1\n')
+    (tmp_path / 'notes.txt').write_text('changed\n')
+    assert git_uncommitted(tmp_path) == ['configs/new.py', 'mogde_plugin/a.py']
+
+
+def test_write_text_is_all_or_nothing(tmp_path, monkeypatch) -> None:
+    path = write_text(tmp_path / 'report.json', 'old\n')
+
+    def fail(*args, **kwargs):
+        raise OSError('disk full')
+
+    monkeypatch.setattr(os, 'replace', fail)
+    with pytest.raises(OSError, match='disk full'):
+        write_text(path, 'new\n')
+    assert path.read_text() == 'old\n'  # the old content, whole
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['report.json']  # no temporary left

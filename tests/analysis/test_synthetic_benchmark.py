@@ -24,7 +24,6 @@ from mogde_plugin.analysis.config_variants import set_max_iters
 from mogde_plugin.analysis.synthetic_benchmark import (
     benchmark_report,
     benchmark_row,
-    config_pair_differences,
     distance_bins,
     figure_drops,
     metric_value,
@@ -332,19 +331,6 @@ def test_meta_mismatches_on_a_real_generated_folder(tmp_path: Path) -> None:
 @pytest.fixture(scope='module')
 def pair() -> tuple[Config, Config]:
     return Config.fromfile(str(BASE)), Config.fromfile(str(MOGDE))
-
-
-def test_pair_differences(pair) -> None:
-    base, mogde = pair
-    assert config_pair_differences(base, mogde) == []
-    assert config_pair_differences(mogde, base) == [
-        'the baseline is a MoGDE detector (it has a gde)',
-        'the +MoGDE config is not a MoGDE detector (MoGDEMono3D with a gde)',
-    ]
-    changed = mogde.copy()
-    changed.optim_wrapper = dict(changed.optim_wrapper, clip_grad=None)
-    changed.model = dict(changed.model, neck=dict(changed.model.neck, use_dcn=True))
-    assert config_pair_differences(base, changed) == ['optim_wrapper differs', 'model.neck differs']
 
 
 def test_synthetic_configs_have_the_benchmark_settings(pair) -> None:

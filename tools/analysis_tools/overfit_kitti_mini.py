@@ -13,7 +13,13 @@ Usage::
     python tools/analysis_tools/overfit_kitti_mini.py [--configs CFG [CFG ...]] \
         [--root KITTI_ROOT] [--frames 000038,000010,...] [--iters N] [--img-scale W H] \
         [--lr LR] [--seed 0] [--threads 1] [--eval-interval N] [--work-dir D] \
-        [--out report.json] [--out report.md]
+        [--also-score KEY=VALUE] [--draw-iters 8] [--out report.json] [--out report.md]
+
+The configs must differ only in the MoGDE parts (a baseline and its +MoGDE twin): others are
+refused before training. Each run records the sample ids and augmentation draws of its first
+``--draw-iters`` iterations; a run whose record differs from the first run's stops with an
+error. ``--also-score adjust_locations=False`` scores the trained model once more with that
+head test setting (here: MonoPair's locations without the pair adjustment).
 
 Defaults: the SMOKE baseline and SMOKE + MoGDE kitti-mini CPU configs of
 ``projects/SMOKE/configs`` (overfit run: 1000 iterations, 320x96, no DCN, random init); the
@@ -40,10 +46,12 @@ from mogde_plugin.analysis.overfit_run import (
     PREFERRED_FRAMES,
     OverfitSettings,
     exit_status,
+    parse_also_score,
     report_markdown,
     run_overfit,
     write_reports,
 )
+from mogde_plugin.analysis.records import tool_command
 from mogde_plugin.utils import data_paths
 
 
@@ -90,6 +98,21 @@ def parse_args(argv: Optional[List[str]] = None) -> OverfitSettings:
         '--eval-interval', type=int, default=0, help='also score every N iterations (0: off)'
     )
     parser.add_argument(
+        '--also-score',
+        action='append',
+        default=[],
+        metavar='KEY=VALUE',
+        help='after training, also score under this head test setting (repeatable; e.g. '
+        "MonoPair's adjust_locations=False)",
+    )
+    parser.add_argument(
+        '--draw-iters',
+        type=int,
+        default=8,
+        help='iterations whose sample ids and augmentation draws are recorded and must be '
+        'equal across the runs (default: 8)',
+    )
+    parser.add_argument(
         '--out',
         action='append',
         default=[],
@@ -112,6 +135,8 @@ def parse_args(argv: Optional[List[str]] = None) -> OverfitSettings:
             threads=args.threads,
             eval_interval=args.eval_interval,
             out=tuple(Path(o) for o in args.out),
+            also_score=tuple(parse_also_score(t) for t in args.also_score),
+            draw_iters=args.draw_iters,
         )
     except ValueError as err:
         parser.error(str(err))
@@ -121,6 +146,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     """Train and score every config, print the tables; 1 when a loss ended non-finite."""
     settings = parse_args(argv)
     report = run_overfit(settings)
+    report['command'] = tool_command(
+        'tools/analysis_tools/overfit_kitti_mini.py', sys.argv[1:] if argv is None else argv
+    )
     print(report_markdown(report))
     write_reports(report, settings.out)
     return exit_status(report)
