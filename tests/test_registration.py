@@ -54,7 +54,7 @@ EXPECTED = {
         *CORES['MODELS'],
     ],
     'TASK_UTILS': CORES['TASK_UTILS'],
-    'HOOKS': ['MoGDEGroundPoseHook', *CORES['HOOKS']],
+    'HOOKS': ['MoGDEGroundPoseHook', 'MoGDEProvenanceHook', *CORES['HOOKS']],
     'TRANSFORMS': [
         'LoadGroundPose',
         'RandomCameraPose',

@@ -15,6 +15,7 @@ kitti_mini_param_scheduler = [
 kitti_mini_hooks = dict(
     logger=dict(type='LoggerHook', interval=1),
     checkpoint=dict(type='CheckpointHook', interval=1, max_keep_ckpts=2),
+    provenance=dict(type='MoGDEProvenanceHook'),  # the commit, in each checkpoint's meta
 )
 kitti_mini_log_processor = dict(window_size=1)
 kitti_mini_env_cfg = dict(dist_cfg=dict(backend='gloo'))  # torch.distributed on CPU

@@ -71,5 +71,6 @@ synthetic_hooks = dict(
     checkpoint=dict(
         type='CheckpointHook', interval=synthetic_max_iters, by_epoch=False, max_keep_ckpts=1
     ),
+    provenance=dict(type='MoGDEProvenanceHook'),  # the commit, in each checkpoint's meta
 )
 synthetic_log_processor = dict(window_size=20, by_epoch=False)

@@ -4,8 +4,8 @@
   the date and the repository's git commit: the ``machine`` / ``meta`` block of every report
   a tool writes;
 - `load_average`: the 1 / 5 / 15 minute load average as text (``loadavg_end`` at the end);
-- `git_commit`: the commit the repository is checked out at; `git_uncommitted`: the files of
-  the package, configs and projects that differ from it;
+- `git_commit` / `git_uncommitted` (from :mod:`mogde_plugin.utils.provenance`): the commit
+  the repository is checked out at and the code files that differ from it;
 - `tool_command`: the command line that wrote a report, as it would be typed;
 - `write_text`: a report file written whole or not at all, its folder made first.
 """
@@ -19,9 +19,9 @@ import shlex
 import subprocess
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
-from mogde_plugin.utils import data_paths
+from mogde_plugin.utils.provenance import git_commit, git_uncommitted
 
 __all__ = [
     'MACHINE_KEYS',
@@ -49,8 +49,6 @@ MACHINE_KEYS = (
     'git_uncommitted',
     'date',
 )
-#: the folders whose uncommitted changes `git_uncommitted` lists (the code a run imports)
-CODE_FOLDERS = ('mogde_plugin', 'configs', 'projects', 'tools')
 
 
 def load_average() -> str:
@@ -70,38 +68,6 @@ def cpu_model() -> str:
         if line.startswith('Model name:'):
             return line.split(':', 1)[1].strip()
     return model
-
-
-def git_commit(repo: Optional[os.PathLike | str] = None) -> Optional[str]:
-    """The full hash of the commit ``repo`` (default: this repository) is checked out at;
-    None outside a git checkout or without git."""
-    where = str(repo if repo is not None else data_paths.repo_root())
-    try:
-        done = subprocess.run(
-            ['git', 'rev-parse', 'HEAD'], cwd=where, capture_output=True, text=True, check=True
-        )
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return done.stdout.strip() or None
-
-
-def git_uncommitted(repo: Optional[os.PathLike | str] = None) -> Optional[list[str]]:
-    """The files under `CODE_FOLDERS` that differ from the checked-out commit (modified,
-    added, deleted or untracked, as ``git status --porcelain`` lists them), sorted; ``[]``
-    for a clean checkout, None outside a git checkout or without git."""
-    where = str(repo if repo is not None else data_paths.repo_root())
-    try:
-        done = subprocess.run(
-            ['git', 'status', '--porcelain', '--untracked-files=all', '--', *CODE_FOLDERS],
-            cwd=where,
-            capture_output=True,
-            text=True,
-            check=True,
-        )
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    files = {line[3:].split(' -> ')[-1] for line in done.stdout.splitlines() if len(line) > 3}
-    return sorted(f for f in files if not f.endswith('.pyc') and '__pycache__' not in f)
 
 
 def machine_info() -> dict[str, Any]:

@@ -32,6 +32,7 @@ from typing import Any, Optional
 
 from mogde_plugin.analysis.config_pairs import config_pair_differences
 from mogde_plugin.analysis.config_variants import set_max_iters
+from mogde_plugin.analysis.draw_record import draw_differences
 from mogde_plugin.analysis.records import git_commit, load_average, machine_info, write_text
 from mogde_plugin.analysis.synthetic_benchmark import (
     benchmark_report,
@@ -434,7 +435,8 @@ def run_benchmark(settings: BenchmarkSettings) -> BenchmarkResult:
         FileExistsError: a data folder is in the way (`prepare_folder`).
         ValueError: the configs are not a baseline and its +MoGDE twin, or have no input
             size to read.
-        RuntimeError: a training or test failed (nothing is reported).
+        RuntimeError: a training or test failed, or the two trainings' first sample ids and
+            augmentation draws differ (`draw_differences`); nothing is reported.
 
     Every error but RuntimeError is raised before anything is generated or trained, except
     FileExistsError, raised before that folder is written.
@@ -495,6 +497,14 @@ def run_benchmark(settings: BenchmarkSettings) -> BenchmarkResult:
         settings, names, runs, train_cfgs, val_roots, iters, work / 'data' / 'train', git_commit()
     )
     results = run_all(tasks, settings.jobs)
+    draws = {n: results[n].get('draws') for n in names}
+    if all(d is not None for d in draws.values()):
+        why = draw_differences(draws[names[0]], draws[names[1]])
+        if why:
+            raise RuntimeError(
+                f'{names[1]} did not train on the samples and draws of {names[0]}: '
+                + '; '.join(why[:3])
+            )
 
     # 4. report
     labels = dict(zip(names, MODEL_LABELS))
@@ -535,6 +545,12 @@ def run_benchmark(settings: BenchmarkSettings) -> BenchmarkResult:
             total_s=time.perf_counter() - t_start,
         ),
         checkpoints={labels[n]: shown_path(Path(results[n]['checkpoint'])) for n in names},
+        draws={
+            labels[n]: 'not recorded (a reused training from before the record)'
+            if draws[n] is None
+            else draws[n]
+            for n in names
+        },
     )
     raw = dict(doc, metrics={m: {f'{s:g}': v for s, v in by.items()} for m, by in metrics.items()})
     raw_path = write_text(

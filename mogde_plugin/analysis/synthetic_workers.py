@@ -20,7 +20,16 @@ from typing import Any, Optional
 
 from mogde_plugin.utils import data_paths
 
-__all__ = ['POLL_S', 'reusable_checkpoint', 'run_all', 'run_model', 'say']
+__all__ = [
+    'DRAWS_FILE',
+    'POLL_S',
+    'REUSE_KEY_FILE',
+    'reusable_checkpoint',
+    'reuse_key',
+    'run_all',
+    'run_model',
+    'say',
+]
 
 #: seconds between looks for new log files while the workers run
 POLL_S = 10.0
@@ -42,7 +51,9 @@ def run_model(task: dict[str, Any]) -> dict[str, Any]:
 
     Returns:
         ``name``, ``checkpoint``, ``train_s`` (None: reused), ``tests``
-        (``{pose variant or None: {sigma: {'metrics', 'test_s'}}}``).
+        (``{pose variant or None: {sigma: {'metrics', 'test_s'}}}``), ``draws`` (the
+        training's first sample ids and augmentation draws, `DrawRecordHook`, kept in
+        `DRAWS_FILE`; None for a reused checkpoint whose training did not record them).
     """
     import torch
 
@@ -58,16 +69,25 @@ def run_model(task: dict[str, Any]) -> dict[str, Any]:
     from mmengine.runner import Runner
 
     import mogde_plugin  # noqa: F401  (registers the modules and the checkpoint allow-list)
+    from mogde_plugin.analysis.draw_record import DrawRecordHook
+    from mogde_plugin.analysis.records import write_text
     from mogde_plugin.analysis.sweep import last_checkpoint
 
+    draws_file = run_dir / DRAWS_FILE
     if task.get('checkpoint'):
         checkpoint, train_s = Path(task['checkpoint']), None
+        draws = json.loads(draws_file.read_text()) if draws_file.is_file() else None
     else:
         started = time.time()
         t0 = time.perf_counter()
-        Runner.from_cfg(Config.fromfile(task['train_config'])).train()
+        runner = Runner.from_cfg(Config.fromfile(task['train_config']))
+        recorder = DrawRecordHook(int(task.get('draw_iters', 8)))
+        runner.register_hook(recorder)
+        runner.train()
         train_s = time.perf_counter() - t0
         checkpoint = last_checkpoint(run_dir, newer_than=started)
+        draws = recorder.record
+        write_text(draws_file, json.dumps(draws) + '\n')
     tests: dict[Optional[str], dict[float, dict[str, Any]]] = {}
     for variant, sigma, path in task['tests']:
         cfg = Config.fromfile(path)
@@ -77,11 +97,15 @@ def run_model(task: dict[str, Any]) -> dict[str, Any]:
         tests.setdefault(variant, {})[sigma] = dict(
             metrics=metrics, test_s=time.perf_counter() - t0
         )
-    return dict(name=task['name'], checkpoint=str(checkpoint), train_s=train_s, tests=tests)
+    return dict(
+        name=task['name'], checkpoint=str(checkpoint), train_s=train_s, tests=tests, draws=draws
+    )
 
 
 #: the file beside ``train_config.py`` that holds what else a reused training must match
 REUSE_KEY_FILE = 'reuse_key.json'
+#: the file beside it with the training's first sample ids and draws (`DrawRecordHook`)
+DRAWS_FILE = 'draws.json'
 
 
 def reuse_key(train_folder: Path, commit: Optional[str]) -> dict[str, Any]:

@@ -35,6 +35,7 @@ param_scheduler = _base_.kitti_mini_param_scheduler
 default_hooks = dict(
     logger=_base_.kitti_mini_hooks['logger'],
     checkpoint=dict(_base_.kitti_mini_hooks['checkpoint'], by_epoch=True),
+    provenance=_base_.kitti_mini_hooks['provenance'],
 )
 log_processor = dict(_base_.kitti_mini_log_processor, by_epoch=True)
 env_cfg = _base_.kitti_mini_env_cfg
