@@ -220,6 +220,27 @@ def parse_model_spec(spec: str) -> tuple[str, str, str]:
     return name, config, checkpoint
 
 
+#: model fields a test may set differently from the training (test-time settings only)
+TEST_TIME_MODEL_KEYS = ('test_cfg',)
+
+
+def trained_config_differences(
+    trained_model: Mapping[str, Any], tested_model: Mapping[str, Any]
+) -> list[str]:
+    """How the model a checkpoint was trained as differs from the model it is tested as.
+
+    Args:
+        trained_model: the ``model`` of the training config (a checkpoint's ``meta['cfg']``).
+        tested_model: the ``model`` of the config the checkpoint is tested under.
+
+    Returns:
+        ``'model.<key> differs'`` per top-level model field outside `TEST_TIME_MODEL_KEYS`
+        whose values are not equal (empty: the same model).
+    """
+    keys = sorted((set(trained_model) | set(tested_model)) - set(TEST_TIME_MODEL_KEYS))
+    return [f'model.{k} differs' for k in keys if trained_model.get(k) != tested_model.get(k)]
+
+
 def has_mogde(model: Mapping[str, Any]) -> bool:
     """Whether a model config is a MoGDE detector: a ``MoGDEMono3D`` with a ``gde`` (the
     MonoPair-style baseline is a ``MoGDEMono3D`` without one)."""
@@ -331,7 +352,17 @@ def column_names() -> list[str]:
     """The CSV columns of a report row, in order."""
     figures = [f'ap_{k.lower()}_{d}' for k in REPORT_KINDS for d in DIFFICULTIES]
     drops = [f'drop_{f[3:]}' for f in figures]
-    return ['model', 'comparison', 'sigma', *figures, *drops, 'seed', 'config', 'checkpoint']
+    return [
+        'model',
+        'comparison',
+        'sigma',
+        *figures,
+        *drops,
+        'seed',
+        'config',
+        'checkpoint',
+        'trained_commit',
+    ]
 
 
 def benchmark_rows(
@@ -370,7 +401,12 @@ def benchmark_rows(
             for kind in REPORT_KINDS:
                 for i, diff in enumerate(DIFFICULTIES):
                     row[f'drop_{kind.lower()}_{diff}'] = float(ref[kind][i]) - float(ap[kind][i])
-            row.update(seed=int(seed), config=info['config'], checkpoint=info['checkpoint'])
+            row.update(
+                seed=int(seed),
+                config=info['config'],
+                checkpoint=info['checkpoint'],
+                trained_commit=info.get('trained_commit') or 'not recorded',
+            )
             rows.append(row)
     return rows
 
@@ -418,10 +454,10 @@ def rows_to_markdown(rows: Sequence[Mapping[str, Any]], seed: int) -> str:
         'drop = AP at sigma 0 minus AP at sigma (positive: AP lost).',
         '',
         *_md_table(
-            ['model', 'comparison', 'config', 'checkpoint'],
+            ['model', 'comparison', 'config', 'checkpoint', 'trained at commit'],
             [
                 [m, first[m]['comparison'], f'`{first[m]["config"]}`']
-                + [f'`{first[m]["checkpoint"]}`']
+                + [f'`{first[m]["checkpoint"]}`', first[m].get('trained_commit', 'not recorded')]
                 for m in models
             ],
         ),

@@ -37,11 +37,13 @@ from mogde_plugin.analysis.robustness import (
     rows_to_csv,
     rows_to_markdown,
     sigma_list,
+    trained_config_differences,
 )
 
 __all__ = [
     'DEFAULT_SIGMAS',
     'DEFAULT_WORK_ROOT',
+    'checkpoint_training',
     'main',
     'parse_args',
     'plan_runs',
@@ -97,6 +99,64 @@ def _tag(sigma: float) -> str:
     return 'sigma_' + re.sub(r'[^0-9]', 'p', f'{sigma:g}')
 
 
+def checkpoint_training(checkpoint: str, tested: Any, name: str) -> dict[str, Any]:
+    """What a checkpoint records of its training, checked against the config it is tested as.
+
+    mmengine's ``Runner`` stores the training config as ``meta['cfg']``;
+    ``MoGDEProvenanceHook`` adds the code's commit (``meta['mogde_provenance']``).
+
+    Args:
+        checkpoint: the checkpoint file.
+        tested: the loaded config it is tested under (after ``--cfg-options``).
+        name: the model's name, for the error.
+
+    Returns:
+        ``trained_commit`` (None: not recorded), ``trained_uncommitted`` (None: not recorded),
+        ``trained_at`` (``meta['time']``, None: not recorded) and ``experiment``.
+
+    Raises:
+        ValueError: the file is no readable checkpoint, its meta holds no training config,
+            or that config's model differs from the tested one (`trained_config_differences`).
+    """
+    import pickle
+    import zipfile
+
+    import torch
+    from mmengine.config import Config
+
+    from mogde_plugin.utils.checkpoint import allow_mmengine_checkpoint_globals
+    from mogde_plugin.utils.provenance import PROVENANCE_KEY
+
+    allow_mmengine_checkpoint_globals()
+    try:
+        data = torch.load(checkpoint, map_location='cpu', weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile, OSError) as err:
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0][:200]
+        raise ValueError(
+            f'model {name!r}: {checkpoint} is not a readable checkpoint ({first})'
+        ) from None
+    meta = data.get('meta') if isinstance(data, dict) else None
+    if not isinstance(meta, dict) or not isinstance(meta.get('cfg'), str):
+        raise ValueError(
+            f"model {name!r}: {checkpoint} has no training config in its meta (meta['cfg'], "
+            "which mmengine's Runner saves): cannot check that it is the tested model"
+        )
+    trained = Config.fromstring(meta['cfg'], '.py')
+    why = trained_config_differences(trained.get('model', {}), tested.get('model', {}))
+    if why:
+        raise ValueError(
+            f'model {name!r}: {checkpoint} was trained as another model than its config '
+            f'describes: {"; ".join(why)}'
+        )
+    provenance = meta.get(PROVENANCE_KEY) or {}
+    return dict(
+        trained_commit=provenance.get('git_commit'),
+        trained_uncommitted=provenance.get('git_uncommitted'),
+        trained_at=meta.get('time'),
+        experiment=meta.get('experiment_name'),
+    )
+
+
 def plan_runs(
     args: argparse.Namespace,
 ) -> tuple[dict[str, dict[str, str]], list[tuple[str, float, Any]]]:
@@ -106,14 +166,16 @@ def plan_runs(
         args: what `parse_args` returns.
 
     Returns:
-        ``({name: {'comparison', 'config', 'checkpoint'}}, [(name, sigma, run config)])``,
+        ``({name: {'comparison', 'config', 'checkpoint', 'trained_commit', ...}},
+        [(name, sigma, run config)])`` (`checkpoint_training` for the training's record),
         the runs in the order of the models, then of :func:`sigma_list` (0 first); each run
         works in ``<work dir>/<name>/sigma_<s>``.
 
     Raises:
         FileNotFoundError: a config or checkpoint that does not exist.
-        ValueError: a bad model spec, a repeated name, models tested on different data, or a
-            test set-up the perturbation cannot be undone on.
+        ValueError: a bad model spec, a repeated name, models tested on different data, a
+            test set-up the perturbation cannot be undone on, or a checkpoint trained as
+            another model than its config (`checkpoint_training`).
     """
     from mmengine.config import Config
 
@@ -136,7 +198,10 @@ def plan_runs(
         if args.cfg_options:
             cfg.merge_from_dict(args.cfg_options)
         models[name] = dict(
-            comparison=comparison_label(cfg, config), config=config, checkpoint=checkpoint
+            comparison=comparison_label(cfg, config),
+            config=config,
+            checkpoint=checkpoint,
+            **checkpoint_training(checkpoint, cfg, name),
         )
         keys[name] = evaluation_data_key(cfg, config)
         for sigma in sigmas:

@@ -125,7 +125,7 @@ AP = {
 }
 MODELS = {
     'base': dict(comparison='baseline + pose aug', config='b.py', checkpoint='b.pth'),
-    'mogde': dict(comparison='MoGDE', config='m.py', checkpoint='m.pth'),
+    'mogde': dict(comparison='MoGDE', config='m.py', checkpoint='m.pth', trained_commit='abc'),
 }
 
 
@@ -158,6 +158,7 @@ def test_csv_reads_back() -> None:
     assert back[1]['model'] == 'base' and float(back[1]['sigma']) == 3.0
     assert float(back[1]['ap_3d_moderate']) == 3.5 and float(back[1]['drop_3d_moderate']) == 4.5
     assert float(back[3]['drop_3d_hard']) == 0.75 and back[3]['config'] == 'm.py'
+    assert back[3]['trained_commit'] == 'abc' and back[1]['trained_commit'] == 'not recorded'
 
 
 def _cells(lines: list[str]) -> list[list[str]]:
@@ -180,7 +181,8 @@ def test_markdown_report() -> None:
         drop_part
     )
     assert not any(row[2] == '0 (none)' for row in drop_part)  # no drop row at sigma 0
-    assert ['mogde', 'MoGDE', '`m.py`', '`m.pth`'] in _cells(lines)
+    assert ['mogde', 'MoGDE', '`m.py`', '`m.pth`', 'abc'] in _cells(lines)
+    assert ['base', 'baseline + pose aug', '`b.py`', '`b.pth`', 'not recorded'] in _cells(lines)
     # the paper's Table 3, 'Large' rows, and Table 2 (a) for sigma 0 (typed from the paper)
     large = '3 (large)'
     paper = [
