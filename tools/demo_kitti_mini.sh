@@ -9,15 +9,16 @@
 #   bash tools/demo_kitti_mini.sh [CONFIG] [extra mim train args...]
 #
 # WORK_DIR (default work_dirs/demo_kitti_mini) holds the logs, the checkpoint and the picture;
-# FRAME (default 000008) is the frame drawn; OMP_NUM_THREADS defaults to 1 (faster than 2 on a
-# shared 2-core machine; on an idle one 2 threads are faster).
+# FRAME (default 000008) is the frame drawn; OMP_NUM_THREADS defaults to the machine's cores
+# (nproc); on a machine shared with other jobs, OMP_NUM_THREADS=1 avoids threads waiting on
+# each other.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 CONFIG=${1:-configs/mogde/mogde_kitti-mini-demo.py}
 shift || true
 WORK_DIR=${WORK_DIR:-work_dirs/demo_kitti_mini}
 FRAME=${FRAME:-000008}
-export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-$(nproc)}
 DATA=demo/data/kitti
 
 echo "[main command] MoGDE-GUPNet on the 6 embedded frames of $DATA; train = test set:"

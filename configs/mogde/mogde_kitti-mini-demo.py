@@ -28,7 +28,11 @@ train_dataloader = dict(
 test_dataloader = dict(batch_size=1, dataset=dict(ann_file=_base_.overfit_ann_file))
 test_evaluator = dict(ann_file=_base_.data_root + _base_.overfit_ann_file)
 
-optim_wrapper = dict(_base_.overfit_optim_wrapper, optimizer=dict(type='Adam', lr=demo_lr))
+# torch's fused Adam: the same update in one kernel per step (the plain loop over the
+# parameters took 12 % of an iteration at 320x96, the fused one 4 %: docs/main_command.md)
+optim_wrapper = dict(
+    _base_.overfit_optim_wrapper, optimizer=dict(type='Adam', lr=demo_lr, fused=True)
+)
 train_cfg = dict(_base_.overfit_train_cfg, max_iters=demo_max_iters, val_interval=demo_max_iters)
 param_scheduler = [  # the overfit warm-up and LR drop, shortened
     dict(_base_.overfit_param_scheduler[0], end=demo_warmup_iters),

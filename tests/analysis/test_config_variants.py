@@ -215,7 +215,7 @@ def test_overfit_variant_needs_the_augmentation_list(tmp_path: Path) -> None:
 
 def test_demo_config_is_the_gupnet_overfit_run_shortened(cpu_configs) -> None:
     """The demo: the MoGDE-GUPNet overfit run at 300 iterations, with its own warm-up (30),
-    score threshold (0.05), log interval (20) and no validation."""
+    score threshold (0.05), log interval (20), torch's fused Adam and no validation."""
     demo = Config.fromfile(str(DEMO)).to_dict()
     ref = overfit_variant(cpu_configs['mogde-' + KITTI_MINI['GUPNet'][0]], iters=300).to_dict()
     assert demo['train_cfg'] == dict(type='IterBasedTrainLoop', max_iters=300, val_interval=300)
@@ -224,6 +224,7 @@ def test_demo_config_is_the_gupnet_overfit_run_shortened(cpu_configs) -> None:
     ref['param_scheduler'][0]['end'] = 30
     ref['model']['test_cfg']['score_thr'] = 0.05
     ref['default_hooks']['logger']['interval'] = 20
+    ref['optim_wrapper']['optimizer']['fused'] = True
     ref.update(val_cfg=None, val_dataloader=None, val_evaluator=None)
     named_values = {k for k in demo if k.startswith(('demo_', 'overfit_'))}
     assert set(demo) - set(ref) == named_values
