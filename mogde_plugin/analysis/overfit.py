@@ -23,7 +23,7 @@ object ``name``, ``truncated``, ``occluded``, ``alpha``, ``bbox`` ``(N, 4)``, ``
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 
@@ -32,6 +32,8 @@ from mogde_plugin.evaluation import bev_overlap, box3d_overlap, kitti_eval
 from mogde_plugin.evaluation.distance_eval import UNMEASURED_POSE_SOURCES, ground_pose_errors
 
 __all__ = [
+    'car_errors',
+    'car_errors_markdown',
     'AP_KINDS',
     'DIFFICULTIES',
     'IOU_LEVELS',
@@ -169,6 +171,102 @@ def depth_error_summary(matches: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
     moderate = [m for m in matches if m['difficulty'] in (0, 1)]
     return {**summary(matches, ''), **summary(moderate, '_moderate')}
+
+
+def car_errors(
+    matches: Sequence[Mapping[str, Any]], far_m: float = 1.0, worst: int = 5
+) -> dict[str, Any]:
+    """Depth and location errors of the matched cars, and the cars that are far off.
+
+    Args:
+        matches: records of `match_cars` (with ``frame`` where the run added it).
+        far_m: a car whose location error exceeds this many metres is "far off".
+        worst: how many of the largest location errors are listed.
+
+    Returns:
+        ``num_matched``, ``depth_abs_m`` and ``location_m`` (each ``{'mean', 'median',
+        'max'}``, None without a match; location: Euclidean distance of the box centres),
+        ``num_far_off`` and ``worst`` (up to ``worst`` records ``{'frame', 'gt_z',
+        'depth_err_m', 'location_err_m', 'difficulty', 'rule'}``, largest location error first).
+    """
+    recs = [m for m in matches if m.get('pred_box') is not None]
+    gt = np.array([m['gt_box'][:3] for m in recs], np.float64).reshape(-1, 3)
+    pred = np.array([m['pred_box'][:3] for m in recs], np.float64).reshape(-1, 3)
+    depth = np.abs(pred[:, 2] - gt[:, 2])
+    loc = np.linalg.norm(pred - gt, axis=1)
+
+    def stats(v: np.ndarray) -> Optional[dict[str, float]]:
+        if not v.size:
+            return None
+        return dict(mean=float(v.mean()), median=float(np.median(v)), max=float(v.max()))
+
+    order = np.argsort(-loc, kind='stable')[:worst]
+    return dict(
+        num_matched=len(recs),
+        depth_abs_m=stats(depth),
+        location_m=stats(loc),
+        num_far_off=int((loc > far_m).sum()),
+        worst=[
+            dict(
+                frame=recs[i].get('frame'),
+                gt_z=float(gt[i, 2]),
+                depth_err_m=float(pred[i, 2] - gt[i, 2]),
+                location_err_m=float(loc[i]),
+                difficulty=int(recs[i]['difficulty']),
+                rule=recs[i]['rule'],
+            )
+            for i in order
+        ],
+    )
+
+
+def car_errors_markdown(report: Mapping[str, Any], far_m: float = 1.0) -> str:
+    """`car_errors` of every run and scored stage of an overfit report, as markdown tables.
+
+    Args:
+        report: an overfit report (``runs``, each with ``after`` and optionally
+            ``also_scored`` scores holding ``cars``, the `match_cars` records).
+        far_m: of `car_errors`.
+
+    Returns:
+        One summary table (a row per run and stage) and one table of the worst cars.
+    """
+    rows, worst = [], []
+    for run in report['runs']:
+        stages = [('after', run['after'])] + list(run.get('also_scored', {}).items())
+        for stage, scores in stages:
+            e = car_errors(scores['cars'], far_m)
+            d, loc = e['depth_abs_m'], e['location_m']
+
+            def cell(v: Optional[Mapping[str, float]]) -> str:
+                return '-' if v is None else f'{v["mean"]:.3f} / {v["median"]:.3f} / {v["max"]:.2f}'
+
+            name = f'{run["name"]} {stage}'
+            rows.append(
+                f'| {name} | {e["num_matched"]}/{len(scores["cars"])} | {cell(d)} | {cell(loc)} '
+                f'| {e["num_far_off"]} |'
+            )
+            for w in e['worst']:
+                worst.append(
+                    f'| {name} | {w["frame"]} | {w["gt_z"]:.1f} | {w["depth_err_m"]:+.2f} | '
+                    f'{w["location_err_m"]:.2f} | {w["difficulty"]} | {w["rule"]} |'
+                )
+    return (
+        '\n'.join(
+            [
+                '| run | matched / cars | depth err (m) mean / median / max | location err (m) '
+                f'mean / median / max | location err > {far_m:g} m |',
+                '|---|---|---|---|---|',
+                *rows,
+                '',
+                '| run | frame | gt depth (m) | depth err (m) | location err (m) | difficulty | '
+                'match rule |',
+                '|---|---|---|---|---|---|---|',
+                *worst,
+            ]
+        )
+        + '\n'
+    )
 
 
 def car_ap_table(ap_dict: Mapping[str, float], prefix: str = '') -> dict[str, float]:
