@@ -29,7 +29,8 @@ def unbacked_figures(text: str, corpus: str) -> list[str]:
     return sorted({f for f in FIGURE.findall(text) if f not in backed})
 
 
-def _corpus() -> str:
+def report_corpus() -> str:
+    """The text of every file under ``docs/reports/`` (markdown and JSON), joined."""
     return '\n'.join(
         p.read_text(encoding='utf-8', errors='ignore') for p in REPORTS.rglob('*') if p.is_file()
     )
@@ -38,14 +39,14 @@ def _corpus() -> str:
 def test_every_results_figure_is_in_a_report() -> None:
     section = results_section((ROOT / 'README.md').read_text(encoding='utf-8'))
     assert len(FIGURE.findall(section)) > 50  # the section holds the figures (not vacuous)
-    missing = unbacked_figures(section, _corpus())
+    missing = unbacked_figures(section, report_corpus())
     assert not missing, f'README figures without a report under docs/reports/: {missing}'
 
 
 def test_a_planted_figure_is_caught() -> None:
     readme = (ROOT / 'README.md').read_text(encoding='utf-8')
     planted = readme.replace('## Results\n', '## Results\n\nA planted figure: 98.7654.\n', 1)
-    assert unbacked_figures(results_section(planted), _corpus()) == ['98.7654']
+    assert unbacked_figures(results_section(planted), report_corpus()) == ['98.7654']
 
 
 def test_the_figure_pattern_by_hand() -> None:

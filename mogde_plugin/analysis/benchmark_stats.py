@@ -170,8 +170,8 @@ def summarise_pair(
         ``memory[mode]``: ``baseline_bytes`` / ``mogde_bytes`` (peak), ``ratio`` (of the peaks)
         and ``total_ratio`` (peak + weights, buffers and optimizer state);
         ``goal`` and ``goal_met[mode]``: ``latency`` / ``cpu_time`` (threads -> whether the
-        wall / CPU-time median ratio is <= goal) and ``memory`` (peak ratio <= goal; ``None``
-        where not measured).
+        whole interval of the wall / CPU-time ratio is <= goal: its ``ci_high``) and ``memory``
+        (peak ratio <= goal, an exact figure; ``None`` where not measured).
     """
     params = dict(raw['params'])
     out: Dict[str, object] = dict(
@@ -222,8 +222,8 @@ def summarise_pair(
     for mode, by_threads in out['latency'].items():
         mem = out['memory'].get(mode)
         out['goal_met'][mode] = dict(
-            latency={t: bool(e['ratio']['median'] <= GOAL) for t, e in by_threads.items()},
-            cpu_time={t: bool(e['cpu_ratio']['median'] <= GOAL) for t, e in by_threads.items()},
+            latency={t: bool(e['ratio']['ci_high'] <= GOAL) for t, e in by_threads.items()},
+            cpu_time={t: bool(e['cpu_ratio']['ci_high'] <= GOAL) for t, e in by_threads.items()},
             memory=None if mem is None else bool(mem['ratio'] <= GOAL),
         )
     return out

@@ -125,7 +125,11 @@ def test_summarise_pair_by_hand() -> None:
     mem = out['memory']['inference']
     assert mem['ratio'] == pytest.approx(1.05)
     assert mem['total_ratio'] == pytest.approx(157 / 150)
-    met = dict(latency={'1': True}, cpu_time={'1': True}, memory=True)
+    # goal met only when the whole interval is <= 1.10: bootstrap medians of 3 rounds reach the
+    # largest ratio (1.2 wall, 1.1 CPU) with probability 7/27 > 2.5 %, so ci_high is 1.2 / 1.1
+    assert inf['ratio']['ci_high'] == pytest.approx(1.2)
+    assert inf['cpu_ratio']['ci_high'] == pytest.approx(1.1)
+    met = dict(latency={'1': False}, cpu_time={'1': True}, memory=True)
     assert out['goal_met']['inference'] == met
     # training: ratios 1.15, 1.2 > 1.10; no additive estimate (hooks see the forward only)
     assert out['latency']['train']['1']['additive'] is None
