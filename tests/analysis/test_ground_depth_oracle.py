@@ -128,7 +128,7 @@ def test_hand_made_frames_with_calib_dir(tmp_path: Path) -> None:
 
 
 # -------------------------------------------------------------------------- command line
-@requires_kitti_labels
+@requires_kitti_labels('all 7481 label files (the prior table counts their 28742 cars)')
 def test_reproduces_the_prior_table_on_all_kitti_labels() -> None:
     result = oracle_table(**collect(KITTI_LABELS, None, None))
     assert result['n_cars'] == 28742

@@ -133,7 +133,7 @@ def test_load_frames_needs_velodyne_and_planes(tmp_path: Path) -> None:
         load_lidar_plane_frames(tmp_path)
 
 
-@requires_kitti_mini
+@requires_kitti_mini('the LiDAR scans and planes files of its 11 frames 000000-000009, 000217')
 def test_loo_on_kitti_mini_and_its_tool(tmp_path: Path) -> None:
     frames = load_lidar_plane_frames(KITTI_MINI)
     assert [f.frame for f in frames] == [f'{i:06d}' for i in range(10)] + ['000217']

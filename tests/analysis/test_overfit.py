@@ -272,7 +272,7 @@ def test_ceiling_ap_mixed_difficulties_over_frames():
         assert got == pytest.approx([5.0, 10.0, 12.5], abs=1e-3)
 
 
-@requires_kitti_mini
+@requires_kitti_mini("the 34 label files of its trainval split (the devkit's figures are theirs)")
 def test_ceiling_ap_kitti_mini_equals_devkit():
     ids = (KITTI_MINI / 'ImageSets' / 'trainval.txt').read_text().split()
     gts = [read_kitti_label_file(KITTI_MINI / 'training' / 'label_2' / f'{i}.txt') for i in ids]

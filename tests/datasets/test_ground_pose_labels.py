@@ -159,7 +159,7 @@ def test_sources_limits_and_fallbacks(caplog: pytest.LogCaptureFixture) -> None:
         estimate_ground_pose(None, None, pts)
 
 
-@requires_kitti_mini
+@requires_kitti_mini('the LiDAR scans and planes files of its 11 frames 000000-000009, 000217')
 def test_real_scans_against_planes_files() -> None:
     """The default settings on the 11 kitti_mini scans with planes files: the goal of
     docs/pose_labels.md (median under 0.5 deg, worst under 1 deg; heights within 10 cm)."""

@@ -1,10 +1,14 @@
-"""KITTI info conversion on real kitti_mini frames, checked against the label files, mmdet3d's
+"""KITTI info conversion on real KITTI frames, checked against the label files, mmdet3d's
 own converter (tools/ shipped in mmdet3d's ``.mim``), KittiDataset with the stock mono3d
-pipeline, KittiMetric, and broken copies of the files."""
+pipeline, KittiMetric, and broken copies of the files.
+
+Everything but the LiDAR cases runs on five of the embedded frames (no LiDAR: their ground
+poses come from the labelled objects); the comparison with mmdet3d's converter and the LiDAR
+ground planes need kitti_mini's scans and planes files.
+"""
 
 from __future__ import annotations
 
-import csv
 import math
 import shutil
 import subprocess
@@ -33,20 +37,29 @@ from mogde_plugin.datasets.kitti_io import (
 MINI = KITTI_MINI
 REPO = Path(__file__).resolve().parents[2]
 MIM = Path(mmdet3d.__file__).parent / '.mim'
-#: frames with LiDAR (000008: 6 cars; 000217: 5 cars, 2 cyclists) and without (000010: 8 cars
-#: and a pedestrian -> 'objects'; 000013: one car -> 'nominal'; 000038: 11 cars).
-TRAIN_IDS = ['000008', '000010', '000013']
-VAL_IDS = ['000217', '000038']
-LIDAR_IDS = {'000008', '000217'}
+#: embedded frames (no LiDAR: every ground pose from the labelled objects)
+TRAIN_IDS = ['000008', '000021', '000032']
+VAL_IDS = ['000036', '000038']
+#: objects of each frame's label file, counted by hand from its first column:
+#: (not DontCare, Car, Pedestrian, Cyclist); 000021 also has a Van, 000032 four, 000038 one
+LABEL_COUNTS = {
+    '000008': (6, 6, 0, 0),
+    '000021': (8, 6, 0, 1),
+    '000032': (10, 6, 0, 0),
+    '000036': (7, 7, 0, 0),
+    '000038': (12, 11, 0, 0),
+}
+#: kitti_mini frames with LiDAR and a planes file (000008: 6 cars; 000217: 5 cars, 2 cyclists)
+LIDAR_TRAIN_IDS, LIDAR_VAL_IDS = ['000008'], ['000217']
 DIRS = {'image_2': 'png', 'calib': 'txt', 'label_2': 'txt', 'velodyne': 'bin', 'planes': 'txt'}
 
 
 def _make_root(
     root: Path, train: list[str], val: list[str], copy: bool = False, source: Path | None = None
 ) -> Path:
-    """A KITTI root of symlinks (or copies) to the files of ``source`` (default kitti_mini),
-    with ImageSets."""
-    source = MINI if source is None else source
+    """A KITTI root of symlinks (or copies) to the files of ``source`` (default the embedded
+    frames), with ImageSets."""
+    source = EMBEDDED if source is None else source
     for sub, ext in DIRS.items():
         (root / 'training' / sub).mkdir(parents=True, exist_ok=True)
         for frame in train + val:
@@ -60,14 +73,9 @@ def _make_root(
     return root
 
 
-def _label_lines(frame: str) -> list[list[str]]:
-    text = (MINI / 'training' / 'label_2' / f'{frame}.txt').read_text()
+def _label_lines(frame: str, source: Path = EMBEDDED) -> list[list[str]]:
+    text = (source / 'training' / 'label_2' / f'{frame}.txt').read_text()
     return [ln.split() for ln in text.splitlines() if ln.strip()]
-
-
-def _frame_table() -> Dict[str, Dict[str, str]]:
-    with open(MINI / 'frame_info.tsv') as f:
-        return {row['frame']: row for row in csv.DictReader(f, delimiter='\t')}
 
 
 @pytest.fixture(scope='module')
@@ -79,11 +87,20 @@ def converted(tmp_path_factory: pytest.TempPathFactory) -> Dict[str, Any]:
     return dict(root=root, written=written, **{s: mmengine.load(p) for s, p in written.items()})
 
 
+@pytest.fixture(scope='module')
+def converted_lidar(tmp_path_factory: pytest.TempPathFactory) -> Dict[str, Any]:
+    """kitti_mini's 000008 (train) and 000217 (val) with their LiDAR scans, converted."""
+    root = _make_root(
+        tmp_path_factory.mktemp('kitti_lidar'), LIDAR_TRAIN_IDS, LIDAR_VAL_IDS, source=MINI
+    )
+    written = create_kitti_infos(root, root / 'infos', progress=False)
+    return dict(root=root, written=written, **{s: mmengine.load(p) for s, p in written.items()})
+
+
 def _by_frame(converted: Dict[str, Any]) -> Dict[str, dict]:
     return {f'{i["sample_idx"]:06d}': i for i in converted['trainval']['data_list']}
 
 
-@requires_kitti_mini
 def test_splits_and_metainfo(converted: Dict[str, Any]) -> None:
     assert set(converted['written']) == {'train', 'val', 'trainval'}
     ids = lambda s: [f'{i["sample_idx"]:06d}' for i in converted[s]['data_list']]  # noqa: E731
@@ -94,7 +111,6 @@ def test_splits_and_metainfo(converted: Dict[str, Any]) -> None:
     assert meta['categories']['Car'] == 2 and meta['categories']['DontCare'] == -1
 
 
-@requires_kitti_mini
 def test_instances_equal_label_files(converted: Dict[str, Any]) -> None:
     for frame, info in _by_frame(converted).items():
         lines = _label_lines(frame)
@@ -107,11 +123,10 @@ def test_instances_equal_label_files(converted: Dict[str, Any]) -> None:
             assert inst['truncated'] == float(f[1]) and inst['occluded'] == int(f[2])
             assert inst['alpha'] == float(f[3])
             if f[0] == 'DontCare':
-                assert inst['bbox_label'] == -1 and inst['num_lidar_pts'] == -1
+                assert inst['bbox_label'] == -1
             else:
                 assert inst['bbox_label'] == inst['bbox_label_3d'] >= 0
-                if frame not in LIDAR_IDS:
-                    assert inst['num_lidar_pts'] == -1
+            assert inst['num_lidar_pts'] == -1  # no LiDAR scan
             # projected gravity centre, by hand: P2 @ (x, y - h/2, z, 1)
             p2 = np.array(info['images']['CAM2']['cam2img'])
             uvw = p2[:3] @ np.array([x, y - h / 2, z, 1.0])
@@ -120,25 +135,23 @@ def test_instances_equal_label_files(converted: Dict[str, Any]) -> None:
                 assert inst['depth'] == pytest.approx(uvw[2], rel=1e-6)
 
 
-@requires_kitti_mini
 def test_cam_instances_and_image_size(converted: Dict[str, Any]) -> None:
-    table = _frame_table()
     for frame, info in _by_frame(converted).items():
         cam = info['images']['CAM2']
-        img = cv2.imread(str(MINI / 'training' / 'image_2' / f'{frame}.png'))
+        img = cv2.imread(str(EMBEDDED / 'training' / 'image_2' / f'{frame}.png'))
         assert (cam['height'], cam['width']) == img.shape[:2]
         assert cam['img_path'] == f'{frame}.png'
         cars = [c for c in info['cam_instances']['CAM2'] if c['bbox_label'] == 2]
-        assert len(cars) == int(table[frame]['n_car'])
+        assert len(cars) == LABEL_COUNTS[frame][1]
+        assert len(info['cam_instances']['CAM2']) == LABEL_COUNTS[frame][0]
         care = [f for f in _label_lines(frame) if f[0] != 'DontCare']
         assert len(info['cam_instances']['CAM2']) == len(care)  # all in front of the camera
 
 
-@requires_kitti_mini
 def test_lidar2cam_maps_label_centres_back(converted: Dict[str, Any]) -> None:
     """KittiDataset's LiDAR-frame boxes, taken back with lidar2cam, give the labels again."""
     for frame, info in _by_frame(converted).items():
-        calib = read_calib_file(MINI / 'training' / 'calib' / f'{frame}.txt')
+        calib = read_calib_file(EMBEDDED / 'training' / 'calib' / f'{frame}.txt')
         rect = np.eye(4)
         rect[:3, :3] = calib['R0_rect']
         velo = np.eye(4)
@@ -180,24 +193,23 @@ def _stock_mono3d(converted: Dict[str, Any], split: str, train: bool) -> Any:
     return DATASETS.build(dcfg)
 
 
-@requires_kitti_mini
 def test_stock_mono3d_pipeline_loads(converted: Dict[str, Any]) -> None:
-    table = _frame_table()
     ds = _stock_mono3d(converted, 'trainval', train=True)
     assert len(ds) == 5
     for i in range(len(ds)):
         sample = ds[i]['data_samples']
         frame = Path(sample.img_path).stem
         labels = sample.gt_instances_3d.labels_3d.tolist()
-        assert labels.count(2) == int(table[frame]['n_car'])  # classes Pedestrian, Cyclist, Car
-        assert labels.count(0) == int(table[frame]['n_ped'])
+        _, n_car, n_ped, n_cyc = LABEL_COUNTS[frame]
+        assert labels.count(2) == n_car  # classes Pedestrian, Cyclist, Car
+        assert labels.count(0) == n_ped and labels.count(1) == n_cyc
+        assert len(labels) == n_car + n_ped + n_cyc  # Van and Misc are not among the classes
         assert len(sample.gt_instances.bboxes) == len(labels)
         assert len(sample.gt_instances_3d.depths) == len(labels)
     val = _stock_mono3d(converted, 'val', train=False)
     assert Path(val[0]['data_samples'].img_path).stem == VAL_IDS[0]
 
 
-@requires_kitti_mini
 def test_kitti_metric_reads_infos(converted: Dict[str, Any]) -> None:
     metric = METRICS.build(dict(type='KittiMetric', ann_file=str(converted['written']['val'])))
     infos = metric.convert_annos_to_kitti_annos(mmengine.load(converted['written']['val']))
@@ -225,10 +237,12 @@ def _normalise(x: Any) -> Any:
     return x
 
 
-@requires_kitti_mini
-def test_equals_mmdet3d_own_converter(tmp_path: Path, converted: Dict[str, Any]) -> None:
+@requires_kitti_mini(
+    "the LiDAR scans and planes files of 000008 and 000217 (mmdet3d's converter reads both)"
+)
+def test_equals_mmdet3d_own_converter(tmp_path: Path) -> None:
     """mmdet3d's tools/create_data.py kitti steps (needs LiDAR for every frame) on 2 frames."""
-    root = _make_root(tmp_path / 'kitti', ['000008'], ['000217'])
+    root = _make_root(tmp_path / 'kitti', LIDAR_TRAIN_IDS, LIDAR_VAL_IDS, source=MINI)
     (root / 'ImageSets' / 'test.txt').write_text('')
     sys.path.insert(0, str(MIM))
     try:
@@ -260,32 +274,51 @@ def test_equals_mmdet3d_own_converter(tmp_path: Path, converted: Dict[str, Any])
     assert _normalise(got) == _normalise(want)
 
 
-@requires_kitti_mini
-def test_ground_pose_sources_and_consistency(converted: Dict[str, Any]) -> None:
+def _assert_pose_conventions(pose: Dict[str, Any]) -> None:
+    """The stored plane is KITTI-sign and unit, and pitch / roll / height are its angles."""
+    a, b, c, d = pose['plane']
+    assert b < 0 and math.isclose(a * a + b * b + c * c, 1.0) and d == pytest.approx(pose['height'])
+    # conventions: n = -(a, b, c) points down; pitch = atan2(n_z, n_y), roll = atan2(-n_x, ..)
+    assert pose['pitch'] == pytest.approx(math.degrees(math.atan2(-c, -b)), abs=1e-9)
+    assert pose['roll'] == pytest.approx(math.degrees(math.atan2(a, math.hypot(b, c))), abs=1e-9)
+
+
+def test_ground_pose_objects_and_nominal(converted: Dict[str, Any], tmp_path: Path) -> None:
+    """Without LiDAR every embedded frame (6 to 12 labelled objects) gets the objects plane;
+    a frame cut to one car gets the nominal pose."""
     frames = _by_frame(converted)
-    expected = {'000008': 'lidar', '000217': 'lidar', '000010': 'objects', '000013': 'nominal'}
-    for frame, source in expected.items():
-        assert frames[frame]['ground_pose']['source'] == source
-    for info in frames.values():
-        g = info['ground_pose']
-        a, b, c, d = g['plane']
-        assert (
-            b < 0 and math.isclose(a * a + b * b + c * c, 1.0) and d == pytest.approx(g['height'])
-        )
-        # conventions: n = -(a, b, c) points down; pitch = atan2(n_z, n_y), roll = atan2(-n_x, ..)
-        assert g['pitch'] == pytest.approx(math.degrees(math.atan2(-c, -b)), abs=1e-9)
-        assert g['roll'] == pytest.approx(math.degrees(math.atan2(a, math.hypot(b, c))), abs=1e-9)
-    assert frames['000013']['ground_pose'] == dict(
+    assert set(frames) == set(TRAIN_IDS + VAL_IDS)
+    for frame, info in frames.items():
+        assert info['ground_pose']['source'] == 'objects', frame
+        _assert_pose_conventions(info['ground_pose'])
+        # objects: the total-least-squares plane of the bottom centres (SVD as reference)
+        lines = [f for f in _label_lines(frame) if f[0] != 'DontCare']
+        bottoms = np.array([list(map(float, f[11:14])) for f in lines])
+        normal = np.linalg.svd(bottoms - bottoms.mean(0))[2][2]
+        normal *= -np.sign(normal[1])
+        plane = info['ground_pose']['plane']
+        np.testing.assert_allclose(plane[:3], normal, atol=1e-9)
+        assert plane[3] == pytest.approx(-normal @ bottoms.mean(0), abs=1e-9)
+    # one labelled car (too few objects for a plane): the nominal pose
+    root = _make_root(tmp_path / 'kitti', ['000036'], [], copy=True)
+    label = root / 'training' / 'label_2' / '000036.txt'
+    label.write_text(label.read_text().splitlines()[0] + '\n')
+    assert label.read_text().startswith('Car ')
+    (info,) = mmengine.load(
+        create_kitti_infos(root, root, splits=['train'], progress=False)['train']
+    )['data_list']
+    assert info['ground_pose'] == dict(
         pitch=0.0, roll=0.0, height=1.65, plane=[0.0, -1.0, 0.0, 1.65], source='nominal'
     )
-    # objects: the total-least-squares plane of the bottom centres (SVD as reference)
-    lines = [f for f in _label_lines('000010') if f[0] != 'DontCare']
-    bottoms = np.array([list(map(float, f[11:14])) for f in lines])
-    normal = np.linalg.svd(bottoms - bottoms.mean(0))[2][2]
-    normal *= -np.sign(normal[1])
-    plane = frames['000010']['ground_pose']['plane']
-    np.testing.assert_allclose(plane[:3], normal, atol=1e-9)
-    assert plane[3] == pytest.approx(-normal @ bottoms.mean(0), abs=1e-9)
+
+
+@requires_kitti_mini('the LiDAR scans of 000008 and 000217 and the planes file of 000217')
+def test_ground_pose_lidar_agrees_with_planes_file(converted_lidar: Dict[str, Any]) -> None:
+    frames = _by_frame(converted_lidar)
+    assert set(frames) == {'000008', '000217'}
+    for info in frames.values():
+        assert info['ground_pose']['source'] == 'lidar'
+        _assert_pose_conventions(info['ground_pose'])
     # lidar: agrees with the third-party planes file of 000217 within the goal of the median
     # (0.5 deg, 5 cm); over all 11 frames see docs/reports/pose_labels.md
     ref = np.loadtxt(MINI / 'training' / 'planes' / '000217.txt', skiprows=3)
@@ -338,15 +371,14 @@ def test_missing_image_and_cli_error(tmp_path: Path) -> None:
     assert str(image) in done.stderr
 
 
-@requires_kitti_mini
 def test_test_split_and_parallel_workers(tmp_path: Path, converted: Dict[str, Any]) -> None:
-    root = _make_root(tmp_path / 'kitti', ['000013'], ['000008'])
+    root = _make_root(tmp_path / 'kitti', ['000021'], ['000008'])
     test_dir = root / 'testing'
     for sub in ('image_2', 'calib'):
         (test_dir / sub).mkdir(parents=True)
-        src = root / 'training' / sub / f'000013.{DIRS[sub]}'
+        src = root / 'training' / sub / f'000021.{DIRS[sub]}'
         (test_dir / sub / src.name).symlink_to(src.resolve())
-    (root / 'ImageSets' / 'test.txt').write_text('000013\n')
+    (root / 'ImageSets' / 'test.txt').write_text('000021\n')
     written = create_kitti_infos(root, root / 'out', workers=2)
     assert set(written) == {'train', 'val', 'trainval', 'test'}
     (test_info,) = mmengine.load(written['test'])['data_list']
@@ -359,7 +391,7 @@ def test_test_split_and_parallel_workers(tmp_path: Path, converted: Dict[str, An
     par_pose, serial_pose = par.pop('ground_pose'), dict(serial)
     serial_pose = serial_pose.pop('ground_pose')
     assert _normalise(par) == _normalise({k: v for k, v in serial.items() if k != 'ground_pose'})
-    assert par_pose['source'] == serial_pose['source'] == 'lidar'
+    assert par_pose['source'] == serial_pose['source'] == 'objects'
     for key in ('pitch', 'roll', 'height'):
         assert par_pose[key] == pytest.approx(serial_pose[key], rel=1e-9, abs=1e-12)
     np.testing.assert_allclose(par_pose['plane'], serial_pose['plane'], rtol=1e-9, atol=1e-12)

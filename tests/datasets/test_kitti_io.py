@@ -73,7 +73,33 @@ def test_label_real_file_typed_values() -> None:
     assert 'score' not in first
 
 
-@requires_kitti_mini
+#: objects of each embedded label file, counted by hand from its first column:
+#: (not DontCare, Car, Pedestrian); the rest are a Cyclist and a Van (000021), four Vans
+#: (000032), a Van (000038) and a Misc (000107)
+EMBEDDED_COUNTS = {
+    '000008': (6, 6, 0),
+    '000021': (8, 6, 0),
+    '000032': (10, 6, 0),
+    '000036': (7, 7, 0),
+    '000038': (12, 11, 0),
+    '000107': (8, 7, 0),
+}
+
+
+def test_label_counts_match_hand_counts_embedded() -> None:
+    assert sorted(p.stem for p in (EMBEDDED / 'training' / 'label_2').glob('*.txt')) == sorted(
+        EMBEDDED_COUNTS
+    )
+    for frame, (n_objects, n_car, n_ped) in EMBEDDED_COUNTS.items():
+        types = [
+            o['type'] for o in read_label_file(EMBEDDED / 'training' / 'label_2' / f'{frame}.txt')
+        ]
+        assert len([t for t in types if t != 'DontCare']) == n_objects, frame
+        assert types.count('Car') == n_car, frame
+        assert types.count('Pedestrian') == n_ped, frame
+
+
+@requires_kitti_mini('its frame_info.tsv (the object counts of its 34 frames)')
 def test_label_counts_match_frame_table() -> None:
     table = _frame_table()
     for frame, row in table.items():
@@ -84,7 +110,7 @@ def test_label_counts_match_frame_table() -> None:
         assert types.count('Pedestrian') == int(row['n_ped']), frame
 
 
-@requires_kitti_mini
+@requires_kitti_mini('the LiDAR scan of 000003, its size in MANIFEST.tsv and planes/000000.txt')
 def test_velodyne_and_plane_real_files() -> None:
     sizes = _manifest_sizes()
     pts = read_velodyne(TRAIN / 'velodyne' / '000003.bin')
@@ -114,7 +140,7 @@ def test_imageset_real_file() -> None:
     assert ids == ['000008', '000021', '000032', '000036', '000038', '000107']
 
 
-@requires_kitti_mini
+@requires_kitti_mini('its own ImageSets/val.txt (10 frames; the embedded split is tested above)')
 def test_imageset_real_file_kitti_mini() -> None:
     ids = read_imageset_file(KITTI_MINI / 'ImageSets' / 'val.txt')
     assert len(ids) == 10 and ids[0] == '000002' and ids[-1] == '001497'

@@ -2,7 +2,8 @@
 
 The frames are kitti_mini's when it is found (four of them with a planes file), else the
 embedded frames of demo/data/kitti (no planes: the transforms then start from the nominal
-ground, as ``LoadGroundPose`` documents, and so do the references).
+ground, as ``LoadGroundPose`` documents, and so do the references). The case of an info whose
+ground pose came from a planes file uses the values of 000008's planes file, typed here.
 
 References are independent of the code under test: the 3D boxes come straight from the label
 files (KITTI devkit corner formula), the camera from the calibration files, every expected
@@ -23,7 +24,7 @@ from typing import Dict, List
 import cv2
 import numpy as np
 import pytest
-from data_helpers import KITTI_MINI, KITTI_ROOT, requires_kitti_mini
+from data_helpers import KITTI_MINI, KITTI_ROOT
 from mmcv.transforms import Compose
 from mmdet3d.datasets import KittiDataset
 from mmdet3d.registry import TRANSFORMS
@@ -52,6 +53,9 @@ FRAMES = (
 NO_PLANE_FRAMES = ['000021', '000038']
 #: the ground without a planes file: zero pitch and roll, camera 1.65 m above it (KITTI sign)
 NOMINAL_PLANE = np.array([0.0, -1.0, 0.0, 1.65])
+#: kitti_mini's training/planes/000008.txt, line 4 (a third-party LiDAR ground plane, a b c d),
+#: typed here so that the planes-file case also runs on the embedded copy of frame 000008
+PLANE_000008 = np.array([3.892676e-02, -9.991437e-01, -1.401704e-02, 1.760554])
 
 LOAD = [
     dict(type='LoadImageFromFileMono3D'),
@@ -331,10 +335,22 @@ def assert_consistent(results: dict, atol: float = 1e-2) -> None:
 
 
 # ----------------------------------------------------------------------------- LoadGroundPose
-@requires_kitti_mini
-def test_ground_pose_survives_kitti_dataset(ann_file):
-    ds = make_dataset(ann_file, LOAD + [dict(type='LoadGroundPose', strict=True)])
+def test_ground_pose_survives_kitti_dataset(tmp_path):
+    """An info whose ground pose came from the planes file of 000008: KittiDataset passes it
+    through to LoadGroundPose and the packed metas unchanged."""
     ref = frame_reference('000008')
+    if ref['plane'] is not None:  # kitti_mini: the file itself
+        np.testing.assert_array_equal(ref['plane'], PLANE_000008)
+    ref['plane'] = PLANE_000008
+    info = build_info('000008')
+    info['ground_pose'] = dict(
+        **pose_of_plane(PLANE_000008), plane=PLANE_000008.tolist(), source='planes'
+    )
+    ann_file = str(tmp_path / 'infos_000008.pkl')
+    metainfo = dict(categories={c: i for i, c in enumerate(CLASSES)}, dataset='kitti')
+    with open(ann_file, 'wb') as f:
+        pickle.dump(dict(metainfo=metainfo, data_list=[info]), f)
+    ds = make_dataset(ann_file, [])
     results = run(ds, '000008', [dict(type='LoadGroundPose', strict=True)])
     gp = results['ground_pose']
     expected = pose_of_plane(ref['plane'])

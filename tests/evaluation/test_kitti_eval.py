@@ -204,8 +204,32 @@ DEVKIT_KITTI_MINI = {
     'Cyclist': (0.00, 2.50, 5.00),
 }
 
+#: The devkit's Car AP40 of the six embedded label files fed back as detections, worked by hand
+#: from its code (cpp/evaluate_object.cpp): every detection is its own ground-truth box, so
+#: precision is 1 at each of its thresholds; with n < 40 counted cars ``getThresholds`` keeps
+#: one threshold per car, and the AP sums the (interpolated) precision of sample points 1..40
+#: (point 0 left out), so AP40 = 100 (n - 1) / 40, and 100 once n > 40. The counted cars of a
+#: difficulty are the 'Car' lines (Vans are a neighbouring class, neither counted nor false
+#: positives) with occlusion <= 0 / 1 / 2, truncation <= 0.15 / 0.30 / 0.50 and 2D box height
+#: y2 - y1 > 40 / 25 / 25 px (easy / moderate / hard); no embedded car sits on a limit. Read
+#: from the files (000008, 000021, 000032, 000036, 000038, 000107):
+#: easy 1 + 2 + 2 + 1 + 3 + 1 = 10, moderate 4 + 4 + 4 + 2 + 6 + 2 = 22,
+#: hard 4 + 6 + 6 + 2 + 7 + 6 = 31 -> 22.50 / 52.50 / 75.00, the same in 2D, BEV and 3D.
+#: The same rule gives DEVKIT_KITTI_MINI from kitti_mini's counts (Car 27 / 56 / 70,
+#: Pedestrian 7 / 10 / 12, Cyclist 1 / 2 / 3).
+DEVKIT_EMBEDDED_CAR = (22.50, 52.50, 75.00)
 
-@requires_kitti_mini
+
+def test_embedded_ground_truth_equals_devkit():
+    result = labels_scored(str(EMBEDDED), 'trainval')
+    for kind in ('2D', 'BEV', '3D'):
+        got = [result[f'Car_{kind}_AP40_{d}'] for d in DIFFS]
+        assert got == pytest.approx(list(DEVKIT_EMBEDDED_CAR), abs=0.01), kind
+
+
+@requires_kitti_mini(
+    "the 34 kitti_mini label files (the official devkit's figures were measured on them)"
+)
 def test_kitti_mini_ground_truth_equals_devkit():
     result = labels_scored(str(KITTI_MINI), 'trainval')
     for cls, figures in DEVKIT_KITTI_MINI.items():

@@ -4,7 +4,8 @@ the benchmark's plan of runs (mogde_plugin.analysis.robustness_run, the body of
 tools/analysis_tools/robustness_eval.py).
 
 References are independent of the code under test: the official KITTI devkit's AP40 of the
-kitti_mini ground truth fed back as predictions (docs/reports/stack.md), a camera rotation and
+ground truth fed back as predictions (kitti_mini's as the devkit printed it, docs/reports/stack.md;
+the embedded frames' worked by hand from the devkit's rule), a camera rotation and
 its pixel motion written out here from docs/conventions.md, a closed-form bound on what the
 dropped box tilt can change, the seeded draw as docs/robustness.md documents it, and the
 parent configs the robustness and pose-aug configs inherit.
@@ -19,12 +20,12 @@ import subprocess
 import sys
 import zlib
 from pathlib import Path
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 import numpy as np
 import pytest
 import torch
-from data_helpers import KITTI_MINI, KITTI_ROOT, requires_kitti_mini
+from data_helpers import KITTI_MINI, KITTI_ROOT
 from mmcv.transforms import Compose
 from mmdet3d.datasets import KittiDataset
 from mmdet3d.structures import CameraInstance3DBoxes, Det3DDataSample
@@ -50,9 +51,19 @@ DIFFS = ('easy', 'moderate', 'hard')
 SIGMA = 3.0
 SEED = 0
 
-#: Official KITTI devkit (cpp/evaluate_object.cpp, 41 points) on the 34 kitti_mini label files
-#: fed back as predictions: Car AP40 in 2D, BEV and 3D (docs/reports/stack.md).
-DEVKIT_CAR_AP40 = {'easy': 65.0, 'moderate': 100.0, 'hard': 100.0}
+#: Official KITTI devkit (cpp/evaluate_object.cpp, 41 points) on the label files of the KITTI
+#: root fed back as predictions: Car AP40 in 2D, BEV and 3D. kitti_mini's 34: as the devkit
+#: printed it (docs/reports/stack.md). The six embedded ones: worked by hand from the devkit's
+#: code, 100 (n - 1) / 40 for n < 41 counted cars, n = 10 / 22 / 31 read from the files (the
+#: count is written out at DEVKIT_EMBEDDED_CAR in tests/evaluation/test_kitti_eval.py).
+DEVKIT_CAR_AP40 = (
+    {'easy': 65.0, 'moderate': 100.0, 'hard': 100.0}
+    if KITTI_MINI
+    else {'easy': 22.5, 'moderate': 52.5, 'hard': 75.0}
+)
+#: frames and 'Car' label lines of the KITTI root (kitti_mini: 34 and 104; embedded: 6 and
+#: 6 + 6 + 6 + 7 + 11 + 7 = 43, counted in 000008, 000021, 000032, 000036, 000038, 000107)
+NUM_FRAMES, NUM_CARS = (34, 104) if KITTI_MINI else (6, 43)
 
 LOAD_GT = [
     dict(type='LoadImageFromFileMono3D'),
@@ -179,9 +190,8 @@ def evaluate(root: Path, samples: List[Det3DDataSample], **metric_args) -> Dict[
 
 
 # ---------------------------------------------------------- (a) GT perturbed, then undone
-@requires_kitti_mini
 def test_perturbed_ground_truth_scores_like_the_original_after_the_undo(kitti_root, gt_samples):
-    """RandomCameraPose (sigma 3, seed 0) moves the kitti_mini ground truth; fed back as
+    """RandomCameraPose (sigma 3, seed 0) moves the ground truth; fed back as
     predictions with the packed cam_rotation, the metric's undo must give the devkit's figures
     for the unperturbed ground truth, and evaluating without the undo must not.
 
@@ -196,7 +206,7 @@ def test_perturbed_ground_truth_scores_like_the_original_after_the_undo(kitti_ro
     """
     plain, rotated = gt_samples['plain'], gt_samples['rotated']
     angles = [rotation_angle_deg(np.asarray(s.metainfo['cam_rotation'])) for s in rotated]
-    assert len(angles) == 34 and max(angles) > 6.0  # sigma 3 per angle: a real perturbation
+    assert len(angles) == NUM_FRAMES and max(angles) > 6.0  # sigma 3 per angle: a real one
     lows, shifts = [], []
     for before, after in zip(plain, rotated):
         b0 = before.gt_instances_3d.bboxes_3d.tensor.double().numpy()
@@ -223,7 +233,7 @@ def test_perturbed_ground_truth_scores_like_the_original_after_the_undo(kitti_ro
         inner = (length - 2 * margin) * (width - 2 * margin)
         lows += list(inner / (2 * length * width - inner))
     assert max(shifts) > 1.0  # metres: the ground truth really moved
-    assert len(lows) == 104 and min(lows) > 0.7
+    assert len(lows) == NUM_CARS and min(lows) > 0.7
 
     with_undo = evaluate(kitti_root, rotated)
     for kind in ('2D', 'BEV', '3D'):
@@ -287,7 +297,7 @@ def test_round_trip_on_centres_is_the_identity_against_a_hand_written_rotation(g
         assert angle == pytest.approx(rotation_angle_deg(R), abs=1e-9)
         checked += 1
     # every frame has a Car, Pedestrian or Cyclist (kitti_mini's frame_info.tsv, the labels)
-    assert checked == len(plain) == (34 if KITTI_MINI else 6)
+    assert checked == len(plain) == NUM_FRAMES
 
 
 def test_undo_leaves_unperturbed_samples_alone_and_refuses_incomplete_metas():
@@ -559,25 +569,36 @@ def test_every_model_sees_the_same_perturbation(kitti_root: Path) -> None:
             assert meta['cam_pose_delta'] == pytest.approx((dp, dr), abs=1e-12)
             np.testing.assert_array_equal(meta['cam_rotation'], frames[0]['cam_rotation'])
         angles.append(rotation_angle_deg(np.asarray(frames[0]['cam_rotation'])))
-    assert len(angles) == (34 if KITTI_MINI else 6) and max(angles) > 3.0
+    assert len(angles) == NUM_FRAMES and max(angles) > 3.0
     for images in zip(*warped):
         for img in images[1:]:
             assert torch.equal(img, images[0])
 
 
+def _checkpoint(path: Path, config: Path, commit: Optional[str] = 'c0ffee') -> Path:
+    """A checkpoint as mmengine's Runner saves it (``meta['cfg']``: the training config's text)
+    and MoGDEProvenanceHook marks it (``meta['mogde_provenance']``); one tensor as weights."""
+    meta: dict = dict(cfg=Config.fromfile(str(config)).pretty_text, time='20261219_120000')
+    if commit is not None:
+        meta['mogde_provenance'] = dict(git_commit=commit, git_uncommitted=[])
+    torch.save(dict(meta=meta, state_dict=dict(w=torch.zeros(1))), path)
+    return path
+
+
 def test_benchmark_plan(tmp_path: Path) -> None:
     """The tool's plan for the three SMOKE configs: the labels of the fair comparison, sigma 0
-    added, one run per model and sigma with the same seeded perturbation and its checkpoint."""
-    ckpts = {}
-    for name in ('free', 'aug', 'mogde'):
-        ckpts[name] = tmp_path / f'{name}.pth'
-        ckpts[name].write_bytes(b'')
+    added, one run per model and sigma with the same seeded perturbation and its checkpoint,
+    and the commit each checkpoint was trained at, read from its meta."""
     stem = BASELINES['SMOKE']
     configs = dict(
         free=SMOKE_CONFIGS / f'{stem}.py',
         aug=SMOKE_CONFIGS / f'{stem}_pose-aug.py',
         mogde=SMOKE_CONFIGS / f'mogde-{stem}_pose-aug.py',
     )
+    ckpts = {
+        name: _checkpoint(tmp_path / f'{name}.pth', configs[name], commit=f'commit-{name}')
+        for name in configs
+    }
     specs = [f'{n}={configs[n]}:{ckpts[n]}' for n in configs]
     args = robustness_run.parse_args(
         ['--models', *specs, '--sigmas', '2', '1', '--seed', '7', '--work-dir', str(tmp_path)]
@@ -595,12 +616,39 @@ def test_benchmark_plan(tmp_path: Path) -> None:
         assert cfg.load_from == str(ckpts[name])
         assert Path(cfg.work_dir).parent == tmp_path / name
     assert len({cfg.experiment_name for _, _, cfg in runs}) == len(runs)
+    assert {n: m['trained_commit'] for n, m in models.items()} == {
+        n: f'commit-{n}' for n in configs
+    }
+
+
+def test_benchmark_refuses_a_checkpoint_of_another_model(tmp_path: Path, capsys) -> None:
+    """The SMOKE baseline's checkpoint tested under the +MoGDE config is refused, naming the
+    model fields that differ; so are an unreadable file and a checkpoint without its training
+    config. A checkpoint without the provenance hook's record says 'not recorded'."""
+    stem = BASELINES['SMOKE']
+    base, mogde = SMOKE_CONFIGS / f'{stem}.py', SMOKE_CONFIGS / f'mogde-{stem}.py'
+    ckpt = _checkpoint(tmp_path / 'base.pth', base)
+    assert robustness_run.main(['--models', f'm={mogde}:{ckpt}']) == 2
+    err = capsys.readouterr().err
+    assert f"model 'm': {ckpt} was trained as another model than its config describes" in err
+    assert 'model.gde differs' in err and 'model.type differs' in err
+    empty = tmp_path / 'empty.pth'
+    empty.write_bytes(b'')
+    assert robustness_run.main(['--models', f'b={base}:{empty}']) == 2
+    assert f"model 'b': {empty} is not a readable checkpoint" in capsys.readouterr().err
+    bare = tmp_path / 'bare.pth'
+    torch.save(dict(state_dict=dict(w=torch.zeros(1))), bare)
+    assert robustness_run.main(['--models', f'b={base}:{bare}']) == 2
+    assert f"model 'b': {bare} has no training config in its meta" in capsys.readouterr().err
+    unmarked = _checkpoint(tmp_path / 'unmarked.pth', base, commit=None)
+    args = robustness_run.parse_args(['--models', f'b={base}:{unmarked}', '--sigmas', '1'])
+    models, _ = robustness_run.plan_runs(args)
+    assert models['b']['trained_commit'] is None
 
 
 def test_benchmark_refuses_unfair_or_missing_inputs(tmp_path: Path, capsys) -> None:
-    ckpt = tmp_path / 'a.pth'
-    ckpt.write_bytes(b'')
     base = SMOKE_CONFIGS / f'{BASELINES["SMOKE"]}.py'
+    ckpt = _checkpoint(tmp_path / 'a.pth', base)
     other = tmp_path / 'other_data.py'  # the baseline tested on other frames
     other.write_text(
         f'_base_ = [{str(base)!r}]\n'

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from data_helpers import KITTI_MINI, KITTI_ROOT, requires_kitti_mini
+from data_helpers import KITTI_ROOT
 
 from mogde_plugin.datasets.kitti_io import read_label_file
 from mogde_plugin.geometry.angles import alpha_to_yaw, wrap_angle, yaw_to_alpha
@@ -36,17 +36,18 @@ def test_alpha_matches_kitti_labels_numpy() -> None:
     )
 
 
-@requires_kitti_mini
-def test_alpha_matches_kitti_mini_labels_torch() -> None:
+def test_alpha_matches_kitti_labels_torch() -> None:
     # KITTI writes alpha (col 3), location x y z (cols 11-13) and rotation_y (col 14) with 2
     # decimals. alpha = ry - atan2(x, z) holds up to KITTI's own labelling: over the kitti_mini
     # objects the difference has a median of 0.005 rad and a maximum of 0.05 rad (near objects);
-    # a wrong sign or argument order would be off by tenths of a radian.
+    # a wrong sign or argument order would be off by tenths of a radian. The label lines are
+    # split here (not read by the package); every class but DontCare: kitti_mini has more than
+    # 100 such objects, the six embedded frames 6 + 8 + 10 + 7 + 12 + 8 = 51.
     rows = []
-    for path in sorted((KITTI_MINI / 'training' / 'label_2').glob('*.txt')):
+    for path in sorted((KITTI_ROOT / 'training' / 'label_2').glob('*.txt')):
         rows += [line.split() for line in path.read_text().splitlines() if line.strip()]
     a = np.array([[float(r[k]) for k in (3, 11, 13, 14)] for r in rows if r[0] != 'DontCare'])
-    assert len(a) > 100
+    assert len(a) >= 51
     alpha, x, z, ry = (torch.from_numpy(a[:, k]) for k in range(4))
     diff = torch.remainder(yaw_to_alpha(ry, x, z) - alpha + math.pi, 2 * math.pi) - math.pi
     assert float(diff.abs().median()) < 0.01

@@ -1,6 +1,7 @@
 """The GUPNet box code on real KITTI labels: encode -> decode reproduces the ground truth.
 
-Every kitti_mini frame (train + val) goes through the GUPNet config's own training pipeline
+Every labelled frame of the KITTI root (kitti_mini's 34 when found, else the six embedded
+frames; no LiDAR is read) goes through the GUPNet config's own training pipeline
 (1280x384 affine resize, without and with a horizontal flip; no random crop or camera-pose
 perturbation). The targets built from each frame's ground truth are decoded back as if they
 were the network's outputs; the decoded boxes must match the ground truth boxes with 3D IoU
@@ -18,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from data_helpers import KITTI_MINI, requires_kitti_mini
+from data_helpers import KITTI_ROOT
 from mmdet3d.registry import DATASETS
 from mmengine.config import Config
 from mmengine.registry import init_default_scope
@@ -32,18 +33,16 @@ REPO = repo_root()
 CONFIG = REPO / 'projects/GUPNet/configs/gupnet_dla34_dlaneck-nodcn_bn_4xb8-140e_kitti-mono3d.py'
 RANDOM_STEPS = ('RandomCameraPose', 'RandomCropScale')
 
-pytestmark = requires_kitti_mini
-
 
 @pytest.fixture(scope='module')
-def mini_root(tmp_path_factory) -> Path:
-    """kitti_mini (all frames as one split, no LiDAR) with its info file."""
-    root = tmp_path_factory.mktemp('kitti_mini_all')
+def kitti_root(tmp_path_factory) -> Path:
+    """Every labelled frame of the KITTI root as one split (no LiDAR), with its info file."""
+    root = tmp_path_factory.mktemp('kitti_all')
     (root / 'training').mkdir()
     (root / 'ImageSets').mkdir()
     for sub in ('image_2', 'calib', 'label_2'):
-        (root / 'training' / sub).symlink_to(KITTI_MINI / 'training' / sub)
-    frames = sorted(p.stem for p in (KITTI_MINI / 'training' / 'label_2').glob('*.txt'))
+        (root / 'training' / sub).symlink_to(KITTI_ROOT / 'training' / sub)
+    frames = sorted(p.stem for p in (KITTI_ROOT / 'training' / 'label_2').glob('*.txt'))
     (root / 'ImageSets' / 'train.txt').write_text(''.join(f + '\n' for f in frames))
     create_kitti_infos(root, root, splits=['train'], progress=False)
     return root
@@ -70,8 +69,8 @@ def _samples(root: Path, flip: bool) -> list:
 
 
 @pytest.mark.parametrize('flip', [False, True], ids=['plain', 'flipped'])
-def test_encode_decode_round_trip(mini_root: Path, flip: bool) -> None:
-    samples, cfg = _samples(mini_root, flip)
+def test_encode_decode_round_trip(kitti_root: Path, flip: bool) -> None:
+    samples, cfg = _samples(kitti_root, flip)
     coder_cfg = dict(cfg.model.bbox_head.bbox_coder)
     coder_cfg.pop('type')
     coder = MoGDEGUPNetCoder(**coder_cfg)

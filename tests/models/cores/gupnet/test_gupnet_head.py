@@ -11,8 +11,9 @@
   unweighted values.
 - ``predict`` gives ``CameraInstance3DBoxes`` whose gravity centres, projected by mmdet3d's
   ``points_cam2img``, are the peak + 3D offset of the RoI stage, at its depth, with GUPNet's
-  scores ``heatmap x exp(-sigma)``, sigma the depth's standard deviation (m); and a
-  hand-worked score.
+  scores ``heatmap x exp(-sigma)``, sigma the depth's standard deviation (m), for the
+  baseline and for the +MoGDE model (whose head reads the features the ground depth was
+  fused into); and a hand-worked score.
 """
 
 from __future__ import annotations
@@ -198,6 +199,9 @@ def test_task_weights_scale_the_terms(data_root: Path, one_thread) -> None:
 def test_predict_on_real_batch(data_root: Path, config: Path, one_thread) -> None:
     cfg = _cfg(config, data_root)
     cfg.model.test_cfg = dict(topk=6, score_thr=0.0)
+    if config == MOGDE:
+        # a fusion that starts as the identity would make the fused check the baseline's
+        cfg.model.fusion.zero_init_output = False
     model = _model(cfg)
     # 2D boxes of 5 cells: an untrained head's 1 px boxes give a depth sigma of hundreds of
     # metres, whose score exp(-sigma) is 0 in float32
@@ -207,7 +211,15 @@ def test_predict_on_real_batch(data_root: Path, config: Path, one_thread) -> Non
     data = model.data_preprocessor(batch, False)
     with torch.no_grad():
         samples = model(**data, mode='predict')
-        heatmap, offset_2d, size_2d, feat = model.bbox_head(model.extract_feat(data['inputs']))
+        if config == MOGDE:  # the head reads the fused features: GDE and fusion run first
+            feats, gde_out = model.extract_feat_and_ground(data['inputs'], data['data_samples'])
+            assert gde_out is not None and torch.isfinite(gde_out['ground_depth']).all()
+            # not the plain features: re-deriving from those would not match the predictions
+            level = model.fusion_level
+            assert not torch.allclose(feats[level], model.extract_feat(data['inputs'])[level])
+        else:
+            feats = model.extract_feat(data['inputs'])
+        heatmap, offset_2d, size_2d, feat = model.bbox_head(feats)
     assert len(samples) == 2
     for i, sample in enumerate(samples):
         pred = sample.pred_instances_3d
@@ -215,8 +227,6 @@ def test_predict_on_real_batch(data_root: Path, config: Path, one_thread) -> Non
         assert len(pred.bboxes_3d) == 6 and pred.scores_3d.shape == (6,)
         assert torch.isfinite(pred.bboxes_3d.tensor).all()
         assert pred.labels_3d.min() >= 0 and pred.labels_3d.max() < 3
-        if config == MOGDE:
-            continue  # fused features: the re-derivation below reads the plain ones
         # the same peaks, then mmdet3d's own projection of each decoded gravity centre must
         # land on peak + 3D offset (input pixels), its depth be the RoI depth, its score the
         # peak times exp(-sigma), sigma = sqrt(Var depth) in metres

@@ -108,7 +108,7 @@ def _label_objects() -> list[dict]:
     return objs
 
 
-@requires_kitti_labels
+@requires_kitti_labels('every Car, Pedestrian and Cyclist of the 7481 label files (the .tar.gz)')
 def test_anchor_priors_equal_brute_force_over_7481_label_files() -> None:
     objs = [o for o in _label_objects() if (o['y2'] - o['y1']) / NOMINAL_HEIGHT >= 0.0625]
     assert len(objs) > 20000
