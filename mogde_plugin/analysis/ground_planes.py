@@ -27,6 +27,13 @@ PathLike = Union[str, Path]
 
 __all__ = [
     'CRITERIA',
+    'GOAL_ANGLE_DEG',
+    'GOAL_DHEIGHT_CM',
+    'SELECTION_CRITERIA',
+    'choose_setting',
+    'format_split_table',
+    'goal_cost',
+    'split_report',
     'PAIRS',
     'LidarPlaneFrame',
     'compare_frame_planes',
@@ -57,6 +64,52 @@ CRITERIA: Dict[str, Callable[[np.ndarray], np.ndarray]] = {
     'median': lambda a: np.median(a, axis=1),
     'max': lambda a: a.max(axis=1),
 }
+
+
+#: The held-out goal of the LiDAR labels against the planes files: angle (deg), |height| (cm).
+GOAL_ANGLE_DEG = 1.0
+GOAL_DHEIGHT_CM = 5.0
+#: Criteria a setting can be chosen by: the angle statistics of `CRITERIA`, or ``'goal'``: the
+#: largest `goal_cost` over the frames (both goals at once, the worst frame counting).
+SELECTION_CRITERIA = (*CRITERIA, 'goal')
+
+
+def goal_cost(angles: np.ndarray, dheights: np.ndarray) -> np.ndarray:
+    """Each (setting, frame) error as a fraction of its goal, the larger of the two.
+
+    Args:
+        angles: ``(G, F)`` angle between normals (deg); dheights: ``(G, F)`` height
+            difference (cm).
+
+    Returns:
+        ``(G, F)`` ``max(angle / GOAL_ANGLE_DEG, |dheight| / GOAL_DHEIGHT_CM)``: at most 1 where
+        both goals hold.
+    """
+    a, d = np.asarray(angles, np.float64), np.abs(np.asarray(dheights, np.float64))
+    return np.maximum(a / GOAL_ANGLE_DEG, d / GOAL_DHEIGHT_CM)
+
+
+def choose_setting(
+    angles: np.ndarray, dheights: np.ndarray, frames: Sequence[int], criterion: str = 'mean'
+) -> int:
+    """The setting chosen on some frames only.
+
+    Args:
+        angles, dheights: ``(G, F)`` errors of every setting on every frame.
+        frames: the column indices the choice may look at (the tuning frames).
+        criterion: one of `SELECTION_CRITERIA`.
+
+    Returns:
+        The index of the setting with the lowest cost on ``frames`` (ties: the lowest index).
+    """
+    if criterion not in SELECTION_CRITERIA:
+        raise ValueError(f'criterion must be one of {list(SELECTION_CRITERIA)}, got {criterion!r}')
+    cols = list(frames)
+    if not cols:
+        raise ValueError('choose_setting: no frames to choose on')
+    if criterion == 'goal':
+        return int(np.argmin(goal_cost(angles, dheights)[:, cols].max(axis=1)))
+    return int(np.argmin(CRITERIA[criterion](np.asarray(angles, np.float64)[:, cols])))
 
 
 def normal_angle_deg(p: Sequence[float], q: Sequence[float]) -> float:
@@ -316,7 +369,7 @@ def leave_one_out_report(
     Args:
         frames: the frames (:func:`load_lidar_plane_frames`), at least 2.
         values: the grid, as :func:`config_grid`'s keyword arguments (field -> values).
-        criterion: a key of :data:`CRITERIA` (:func:`leave_one_out`).
+        criterion: one of `SELECTION_CRITERIA` (`choose_setting` on the other frames).
 
     Returns:
         ``rows`` (per frame: ``frame``, ``setting`` (field -> value of the setting chosen on
@@ -328,7 +381,11 @@ def leave_one_out_report(
     """
     configs = config_grid(**values)
     angles, dheights = score_configs(frames, configs)
-    chosen = leave_one_out(angles, criterion)
+    n = len(frames)
+    chosen = [
+        choose_setting(angles, dheights, [j for j in range(n) if j != f], criterion)
+        for f in range(n)
+    ]
     names = list(values)
     rows = []
     for f, fr in enumerate(frames):
@@ -361,6 +418,100 @@ def leave_one_out_report(
         angles_deg=angles.tolist(),
         dheights_cm=dheights.tolist(),
     )
+
+
+def split_report(
+    frames: Sequence[LidarPlaneFrame],
+    values: Dict[str, Sequence[Any]],
+    tune_frames: Sequence[str],
+    criterion: str = 'goal',
+) -> Dict[str, Any]:
+    """The LiDAR fit settings chosen on some frames and scored on the others, never seen.
+
+    Args:
+        frames: the frames (:func:`load_lidar_plane_frames`).
+        values: the grid, as :func:`config_grid`'s keyword arguments.
+        tune_frames: the ids of the frames the setting is chosen on; every other frame is
+            held out.
+        criterion: one of `SELECTION_CRITERIA` (`choose_setting`).
+
+    Returns:
+        ``setting`` (field -> value of the chosen setting), ``tune`` and ``held_out`` (per
+        frame: ``frame``, ``angle_deg``, ``dheight_cm``), ``summary`` (the worst and median
+        held-out angle and absolute height, and whether both goals hold on every held-out
+        frame: ``goal_met``), ``grid``, ``frames``, ``angles_deg`` / ``dheights_cm``.
+
+    Raises:
+        ValueError: a tuning frame that is not among ``frames``, or no frame left to hold out.
+    """
+    ids = [fr.frame for fr in frames]
+    unknown = sorted(set(tune_frames) - set(ids))
+    if unknown:
+        raise ValueError(f'tuning frames {unknown} have no LiDAR scan and planes file here')
+    tune = [ids.index(f) for f in tune_frames]
+    held = [j for j in range(len(ids)) if j not in tune]
+    if not held:
+        raise ValueError('every frame is a tuning frame: none is left to hold out')
+    configs = config_grid(**values)
+    angles, dheights = score_configs(frames, configs)
+    g = choose_setting(angles, dheights, tune, criterion)
+    names = list(values)
+
+    def rows(cols: Sequence[int]) -> List[Dict[str, Any]]:
+        return [
+            dict(frame=ids[j], angle_deg=float(angles[g, j]), dheight_cm=float(dheights[g, j]))
+            for j in cols
+        ]
+
+    held_a = np.array([angles[g, j] for j in held])
+    held_d = np.abs([dheights[g, j] for j in held])
+    summary = dict(
+        criterion=criterion,
+        settings=len(configs),
+        tune_frames=len(tune),
+        held_out_frames=len(held),
+        median_angle_deg=float(np.median(held_a)),
+        worst_angle_deg=float(held_a.max()),
+        median_abs_dheight_cm=float(np.median(held_d)),
+        worst_abs_dheight_cm=float(held_d.max()),
+        goal_met=bool(held_a.max() < GOAL_ANGLE_DEG and held_d.max() < GOAL_DHEIGHT_CM),
+    )
+    return dict(
+        setting={n: getattr(configs[g], n) for n in names},
+        tune=rows(tune),
+        held_out=rows(held),
+        summary=summary,
+        grid=[{n: getattr(c, n) for n in names} for c in configs],
+        base_config=dataclasses.asdict(LidarGroundConfig()),
+        frames=ids,
+        angles_deg=angles.tolist(),
+        dheights_cm=dheights.tolist(),
+    )
+
+
+def format_split_table(report: Dict[str, Any]) -> str:
+    """The tuning and held-out frames of :func:`split_report` (markdown) and its summary."""
+    s = report['summary']
+    lines = [
+        f'setting chosen on {s["tune_frames"]} frames by {s["criterion"]!r} among '
+        f'{s["settings"]}: ' + ', '.join(f'{k}={v}' for k, v in report['setting'].items()),
+        '',
+        '| frame | used for | deg | dh cm |',
+        '|---|---|---|---|',
+    ]
+    for part, name in (('tune', 'tuning'), ('held_out', 'held out')):
+        for r in report[part]:
+            lines.append(
+                f'| {r["frame"]} | {name} | {r["angle_deg"]:.2f} | {r["dheight_cm"]:+.1f} |'
+            )
+    lines += [
+        '',
+        f'held out: median {s["median_angle_deg"]:.2f} deg, worst {s["worst_angle_deg"]:.2f} deg '
+        f'(goal < {GOAL_ANGLE_DEG:g}); |dh| median {s["median_abs_dheight_cm"]:.1f} cm, worst '
+        f'{s["worst_abs_dheight_cm"]:.1f} cm (goal < {GOAL_DHEIGHT_CM:g}): '
+        + ('goals met' if s['goal_met'] else 'goals NOT met'),
+    ]
+    return '\n'.join(lines) + '\n'
 
 
 def format_loo_table(report: Dict[str, Any]) -> str:

@@ -13,7 +13,12 @@ Usage::
 
     python tools/analysis_tools/pose_label_loo.py [--root ../shared/kitti_mini] \
         [--x-max 8 20] [--z-max 30 40] [--threshold 0.1] [--robust-scale none 0.03 0.05 0.08] \
-        [--weight-range none 20] [--criterion mean] [--out loo.json]
+        [--weight-range none 20] [--criterion mean|median|max|goal] \
+        [--tune-frames 000000,000001,...] [--out loo.json]
+
+With ``--tune-frames`` the setting is chosen on those frames only and scored on every other
+frame, which it never saw (``split_report``); ``--criterion goal`` chooses by the worst
+frame's larger of angle / 1 degree and |height| / 5 cm (both goals at once).
 
 ``none`` turns the robust refinement (``--robust-scale``) or the range weighting
 (``--weight-range``) off. ``--out`` writes the per-frame rows, the summary, the grid and the
@@ -27,10 +32,12 @@ from typing import List, Optional
 
 from mogde_plugin.analysis.cli import kitti_report_parser, run_report
 from mogde_plugin.analysis.ground_planes import (
-    CRITERIA,
+    SELECTION_CRITERIA,
     format_loo_table,
+    format_split_table,
     leave_one_out_report,
     load_lidar_plane_frames,
+    split_report,
 )
 
 #: Grid fields settable from the command line: option -> (field, value type, default values).
@@ -59,12 +66,31 @@ def main(argv: Optional[List[str]] = None) -> int:
             default=default,
             help=f'values of LidarGroundConfig.{field} (default: {" ".join(default)})',
         )
-    parser.add_argument('--criterion', choices=sorted(CRITERIA), default='mean')
+    parser.add_argument(
+        '--criterion',
+        choices=list(SELECTION_CRITERIA),
+        default='mean',
+        help="how a setting is chosen: an angle statistic, or 'goal' (the worst frame's "
+        'larger of angle / 1 deg and |height| / 5 cm)',
+    )
+    parser.add_argument(
+        '--tune-frames',
+        default=None,
+        help='comma-separated frame ids: choose the setting on these only and score it on '
+        'every other frame (instead of leave-one-out)',
+    )
     parser.add_argument('--out', help='also write the rows and summary to this JSON file')
     args = parser.parse_args(argv)
     values = {
         f: [_value(v, kind) for v in getattr(args, f)] for f, (kind, _) in GRID_OPTIONS.items()
     }
+    if args.tune_frames:
+        tune = [f.strip() for f in args.tune_frames.split(',') if f.strip()]
+        return run_report(
+            lambda: split_report(load_lidar_plane_frames(args.root), values, tune, args.criterion),
+            format_split_table,
+            out=args.out,
+        )
     return run_report(
         lambda: leave_one_out_report(load_lidar_plane_frames(args.root), values, args.criterion),
         format_loo_table,
