@@ -3,6 +3,7 @@
     python demo/mono_det_demo.py IMAGE CONFIG [CHECKPOINT] --calib CALIB --out OUT.png
 
 The command line of :func:`mogde_plugin.visualization.demo.main` (``--help`` for the flags).
+A bad input stops it with one ``error:`` line naming the file (or config key) and exit status 2.
 """
 
 from __future__ import annotations

@@ -3,7 +3,11 @@
 A report tool builds its parser with `kitti_report_parser` (its docstring's first paragraph as
 the description, ``--root`` from `add_kitti_mini_root_argument`) and hands the work to
 `run_report`, which computes the report single-threaded, turns a missing input into an error
-line and exit status 1, and prints the report as a table or as JSON.
+line and exit status 1, and prints the report as a table or as JSON (and writes it whole or
+not at all with ``--out``).
+
+The other commands end through :func:`mogde_plugin.utils.command_line.run_command`: a bad
+input gives one ``error:`` line naming the file or key and exit status 2.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from typing import Any, Callable, Optional
 
 import torch
 
+from mogde_plugin.analysis.records import write_text
 from mogde_plugin.utils.data_paths import add_kitti_mini_root_argument
 
 ROOT_HELP = 'KITTI root with training/ (default: kitti_mini from the data resolver)'
@@ -58,6 +63,5 @@ def run_report(
         return 1
     print(json.dumps(report, indent=2) if as_json else format_report(report))
     if out:
-        with open(out, 'w') as fh:
-            json.dump(report, fh, indent=2)
+        write_text(out, json.dumps(report, indent=2))
     return 0

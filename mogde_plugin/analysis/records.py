@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from mogde_plugin.utils.atomic_output import atomic_output
 from mogde_plugin.utils.provenance import git_commit, git_uncommitted
 
 __all__ = [
@@ -118,16 +119,10 @@ def tool_command(tool: str, argv: Sequence[str]) -> str:
 def write_text(path: os.PathLike | str, text: str) -> Path:
     """Write ``text`` to ``path``, making its folder first; returns the path.
 
-    The text goes to a temporary file beside ``path`` that is renamed onto it once written, so
-    ``path`` holds either its old content or all of ``text``, never part of it.
+    Written through :func:`mogde_plugin.utils.atomic_output.atomic_output`: ``path`` holds either
+    its old content or all of ``text``, never part of it.
     """
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f'.{out.name}.{os.getpid()}.tmp')
-    try:
+    with atomic_output(out) as tmp:
         tmp.write_text(text)
-        os.replace(tmp, out)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return out

@@ -174,10 +174,13 @@ def plan_runs(
     Raises:
         FileNotFoundError: a config or checkpoint that does not exist.
         ValueError: a bad model spec, a repeated name, models tested on different data, a
-            test set-up the perturbation cannot be undone on, or a checkpoint trained as
-            another model than its config (`checkpoint_training`).
+            test set-up the perturbation cannot be undone on, a checkpoint trained as another
+            model than its config (`checkpoint_training`) or whose weights are not that
+            model's (``check_checkpoint_file``).
+        ConfigKeyError: a bad ``--cfg-options`` override (``load_config``).
     """
-    from mmengine.config import Config
+    from mogde_plugin.utils.checkpoint import check_checkpoint_file
+    from mogde_plugin.utils.config_checks import load_config
 
     specs = [parse_model_spec(s) for s in args.models]
     names = [name for name, _, _ in specs]
@@ -194,9 +197,7 @@ def plan_runs(
         for what, path in (('config', config), ('checkpoint', checkpoint)):
             if not Path(path).is_file():
                 raise FileNotFoundError(f'model {name!r}: {what} {path} does not exist')
-        cfg = Config.fromfile(config)
-        if args.cfg_options:
-            cfg.merge_from_dict(args.cfg_options)
+        cfg = load_config(config, cfg_options=args.cfg_options)
         models[name] = dict(
             comparison=comparison_label(cfg, config),
             config=config,
@@ -204,6 +205,7 @@ def plan_runs(
             **checkpoint_training(checkpoint, cfg, name),
         )
         keys[name] = evaluation_data_key(cfg, config)
+        check_checkpoint_file(cfg, checkpoint, config)
         for sigma in sigmas:
             run = perturbed_config(
                 cfg,

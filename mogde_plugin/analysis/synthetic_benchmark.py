@@ -70,7 +70,6 @@ _POSE_FIGURES = ('pitch_abs_err_deg', 'roll_abs_err_deg')
 _BIN_KEY = re.compile(rf'(?:^|/){PRED}/Distance/([^/]+)/Car_depth_abs_err_m$')
 
 
-
 # --------------------------------------------------------------------------- figures
 
 

@@ -48,6 +48,11 @@ from mogde_plugin.analysis.synthetic_workers import (
     say,
 )
 from mogde_plugin.utils import data_paths
+from mogde_plugin.utils.config_checks import (
+    TEST_PIPELINE_KEYS,
+    TRAINING_KEYS,
+    require_config_keys,
+)
 
 __all__ = [
     'DEFAULT_CONFIGS',
@@ -352,6 +357,7 @@ def checked_configs(configs: Sequence[Path]) -> list[Any]:
     Raises:
         FileNotFoundError: a config file does not exist.
         ValueError: the configs are not such a pair (`config_pair_differences`).
+        ConfigKeyError: they lack a key the benchmark reads (`require_config_keys`).
     """
     from mmengine.config import Config
 
@@ -365,6 +371,7 @@ def checked_configs(configs: Sequence[Path]) -> list[Any]:
             f'--configs {configs[0].name} {configs[1].name} are not a baseline and its '
             f'+MoGDE twin: {"; ".join(why)}'
         )
+    require_config_keys(loaded[0], TRAINING_KEYS + TEST_PIPELINE_KEYS, configs[0])
     return loaded
 
 

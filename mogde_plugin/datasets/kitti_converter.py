@@ -22,7 +22,11 @@ This module writes infos; the ground-pose labelling lives in
 LiDAR is optional: frames without ``velodyne/NNNNNN.bin`` get ``num_lidar_pts = -1`` and no
 ``lidar`` pose. Calibration, label (except for ``test``) and image files are required; a missing
 or malformed one stops the conversion with an error naming the file and the line
-(:mod:`mogde_plugin.datasets.kitti_io`).
+(:mod:`mogde_plugin.datasets.kitti_io`), and so does an image whose size contradicts its
+calibration or its labels (:func:`~mogde_plugin.datasets.kitti_io.check_image_size`). Every
+frame is read before any info file is written, and each file is written under a temporary name
+and moved onto its own at the end (:mod:`mogde_plugin.utils.atomic_output`): a failed
+conversion leaves the output folder as it was.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 import mmengine
 import numpy as np
 
+from ..utils.atomic_output import atomic_output
 from .ground_pose_labels import (
     NOMINAL_HEIGHT,
     SOURCES,
@@ -44,6 +49,7 @@ from .ground_pose_labels import (
     estimate_ground_pose,
 )
 from .kitti_io import (
+    check_image_size,
     pad_to_4x4,
     read_calib_file,
     read_image_size,
@@ -218,7 +224,8 @@ def get_frame_info(
 
     Raises:
         KittiMissingFileError / KittiFormatError: a missing or malformed calib, label, image
-            (or planes, with ``with_plane``) file, or a malformed velodyne scan.
+            (or planes, with ``with_plane``) file, a malformed velodyne scan, or an image whose
+            size contradicts the calibration or the labels.
     """
     return _frame_info(root, frame_id, split, with_plane, lidar_config, limits)[0]
 
@@ -240,6 +247,15 @@ def _frame_info(
     calib = read_calib_file(paths['calib'])
     height, width = read_image_size(paths['image'])
     objects = None if split == 'test' else read_label_file(paths['label'])
+    check_image_size(
+        paths['image'],
+        height,
+        width,
+        calib['P2'],
+        objects or (),
+        label=paths['label'],
+        calib=paths['calib'],
+    )
     points = read_velodyne(paths['velodyne']) if paths['velodyne'].is_file() else None
 
     calib4 = {k: pad_to_4x4(calib[k]) for k in ('P0', 'P1', 'P2', 'P3')}
@@ -446,7 +462,8 @@ def create_kitti_infos(
             ),
         )
         path = out_dir / f'{prefix}_infos_{split}.pkl'
-        mmengine.dump(dict(metainfo=metainfo, data_list=data_list), str(path))
+        with atomic_output(path) as tmp:
+            mmengine.dump(dict(metainfo=metainfo, data_list=data_list), str(tmp))
         written[split] = path
         sources = {s: 0 for s in SOURCES}
         for info in data_list:

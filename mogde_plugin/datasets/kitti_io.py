@@ -36,6 +36,7 @@ __all__ = [
     'CALIB_SHAPES',
     'KittiFormatError',
     'KittiMissingFileError',
+    'check_image_size',
     'pad_to_4x4',
     'parse_label_lines',
     'read_label_collection',
@@ -394,6 +395,62 @@ def read_image_size(path: PathLike) -> Tuple[int, int]:
     if width <= 0 or height <= 0:
         raise KittiFormatError(path, f'image header gives size {width}x{height}')
     return int(height), int(width)
+
+
+def check_image_size(
+    image: PathLike,
+    height: int,
+    width: int,
+    projection: np.ndarray | None = None,
+    objects: Sequence[Dict[str, Any]] = (),
+    label: PathLike | None = None,
+    calib: PathLike | None = None,
+    tolerance: float = 1.0,
+) -> None:
+    """Check that an image's size fits its camera and its labels.
+
+    A KITTI image is refused when its size cannot be that of the image the calibration and the
+    labels were made for (e.g. a resized copy):
+
+    - the principal point ``(cx, cy) = (P[0, 2], P[1, 2])`` of its projection must lie in the
+      image, ``0 <= cx <= width`` and ``0 <= cy <= height``;
+    - every labelled 2D box must lie in it: KITTI clips the boxes to the image, so
+      ``x2 <= width - 1`` and ``y2 <= height - 1`` (within ``tolerance`` pixels, for the
+      rounding of the label files).
+
+    Args:
+        image: the image file (for the message).
+        height, width: its size in pixels.
+        projection: its ``(3, 4)`` (or ``(3, 3)``) camera projection, or None.
+        objects: its labelled objects (:func:`read_label_file`: ``bbox``, ``line``).
+        label: the label file (for the message).
+        calib: the calibration file (for the message).
+        tolerance: pixels a box may reach beyond ``width - 1`` / ``height - 1``.
+
+    Raises:
+        KittiFormatError: naming the image, its size and what it contradicts.
+    """
+    if projection is not None:
+        P = np.asarray(projection, dtype=np.float64)
+        cx, cy = float(P[0, 2]), float(P[1, 2])
+        if not (0.0 <= cx <= width and 0.0 <= cy <= height):
+            source = f' of {calib}' if calib is not None else ''
+            raise KittiFormatError(
+                image,
+                f'the image is {width}x{height}, but the principal point{source} is '
+                f'({cx:.1f}, {cy:.1f}), outside it: expected the image the calibration was '
+                'made for (not a resized or cropped copy)',
+            )
+    for obj in objects:
+        x2, y2 = (float(v) for v in obj['bbox'][2:4])
+        if x2 > width - 1 + tolerance or y2 > height - 1 + tolerance:
+            where = f'{label}, line {obj.get("line", "?")}' if label is not None else 'a label'
+            raise KittiFormatError(
+                image,
+                f'the image is {width}x{height}, but {where} has a 2D box reaching '
+                f'({x2:.1f}, {y2:.1f}): expected the image the labels were made for (KITTI '
+                'boxes lie inside the image)',
+            )
 
 
 def read_imageset_file(path: PathLike) -> List[str]:

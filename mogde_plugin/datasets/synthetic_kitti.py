@@ -37,6 +37,7 @@ import numpy as np
 from ..geometry.pose import pose_to_plane
 from .kitti_io import (
     KittiMissingFileError,
+    check_image_size,
     read_calib_file,
     read_image_size,
     read_label_collection,
@@ -193,7 +194,12 @@ def write_synthetic_kitti(
 
     Raises:
         ValueError: ``num < 1``, ``first < 0``, a bad ``val_fraction`` or setting.
-        KittiMissingFileError / KittiFormatError: missing or malformed labels or calibration.
+        KittiMissingFileError / KittiFormatError: missing or malformed labels or calibration,
+            or an image beside the calibration (``../image_2/<stem>.png``, whose size the P2 is
+            rescaled from) that is not readable or whose size contradicts the calibration
+            (:func:`~mogde_plugin.datasets.kitti_io.check_image_size`). All of them are raised
+            before anything is written; ``out/synthetic_meta.json`` is written last, so a
+            folder without it is an unfinished one.
     """
     from ..utils import data_paths
 
@@ -217,6 +223,7 @@ def write_synthetic_kitti(
     image = calib_file.parent.parent / 'image_2' / f'{calib_file.stem}.png'
     if image.is_file():
         src_h, src_w = read_image_size(image)
+        check_image_size(image, src_h, src_w, calib['P2'], calib=calib_file)
         src_size = (src_w, src_h)
     else:
         src_size = KITTI_IMAGE_SIZE

@@ -49,6 +49,7 @@ from torch import Tensor, nn
 
 from mogde_plugin.models.cores.export import onnx_core
 from mogde_plugin.models.layers.deform_conv import use_pure_dcn
+from mogde_plugin.utils.atomic_output import atomic_output
 
 __all__ = [
     'MoGDEOnnxWrapper',
@@ -415,6 +416,10 @@ def export_onnx(
 
     Returns:
         the output names, in order.
+
+    The graph is written under a temporary name beside ``out_file`` and moved onto it once the
+    export has finished (:mod:`mogde_plugin.utils.atomic_output`): a failed export leaves no
+    file, and an earlier ``out_file`` as it was.
     """
     if opset < 16:
         raise ValueError(f'export_onnx: the pose head needs opset >= 16 (GridSample), got {opset}')
@@ -428,11 +433,11 @@ def export_onnx(
         use_pure_dcn(detector)
     wrapper = MoGDEOnnxWrapper(detector).eval()
     names = onnx_output_names(detector)
-    with torch.no_grad():
+    with torch.no_grad(), atomic_output(out_file) as tmp:
         torch.onnx.export(
             wrapper,
             (img, cam2img),
-            str(out_file),
+            str(tmp),
             dynamo=False,
             opset_version=opset,
             input_names=['img', 'cam2img'],

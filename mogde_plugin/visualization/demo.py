@@ -1,21 +1,26 @@
 """The demo on any image: detector + GDE on one image, then the picture of :func:`render_demo`.
 
 `run_demo` makes the picture; `main` is the command line of ``demo/mono_det_demo.py`` over it
-(`parse_args`, :data:`DEMO_HELP`).
+(`parse_args`, :data:`DEMO_HELP`). A bad input (a missing or malformed image, calibration,
+config or checkpoint, an image whose size is not the calibration's, a checkpoint of another
+model, a config without the keys the demo reads) stops `main` with one ``error:`` line naming
+it and exit status 2 (:mod:`mogde_plugin.utils.command_line`); the picture is written under a
+temporary name and moved onto ``--out`` at the end, so a failed run leaves no file there.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
 
+from mogde_plugin.utils.command_line import run_command
+
 from .drawing import render_demo
-from .inputs import build_detector, load_camera, load_image, prepare_sample
+from .inputs import build_detector, check_image_camera, load_camera, load_image, prepare_sample
 
 __all__ = ['DEMO_HELP', 'NO_WEIGHTS_NOTE', 'main', 'nominal_pose', 'parse_args', 'run_demo']
 
@@ -68,19 +73,22 @@ def run_demo(
         dict with ``pose`` (drawn), ``num_boxes`` and ``note``.
 
     Raises:
-        FileNotFoundError / ValueError: missing or malformed image, calib, config or
-            checkpoint, named.
+        FileNotFoundError / ValueError / KeyError: a missing or malformed image, calib, config
+            or checkpoint, an image whose size contradicts the calib, a checkpoint of another
+            model, a config without ``model`` (or, with a checkpoint, the test pipeline);
+            each names the file and, for a config, the key.
     """
     import cv2
-    from mmengine.config import Config
+
+    from mogde_plugin.utils.atomic_output import atomic_output
+    from mogde_plugin.utils.config_checks import load_config
 
     img = load_image(image)
     P = load_camera(calib)
+    check_image_camera(image, img.shape, P)
     note, boxes, scores, labels = '', None, None, None
     if checkpoint is None:
-        if not Path(config).is_file():
-            raise FileNotFoundError(f'config not found: {config}')
-        cfg = Config.fromfile(str(config))
+        cfg = load_config(config, ('model',), purpose='the demo reads the GDE settings')
         pose, note = nominal_pose(cfg), NO_WEIGHTS_NOTE
         class_names: tuple = tuple(cfg.get('class_names', ()))
     else:
@@ -99,9 +107,9 @@ def run_demo(
         else:
             pose, note = nominal_pose(model.cfg), 'The detector has no GDE: nominal pose drawn.'
     picture = render_demo(img, P, pose, boxes, scores, labels, class_names, note)
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(out), np.ascontiguousarray(picture[:, :, ::-1])):
-        raise OSError(f'could not write {out}')
+    with atomic_output(out) as tmp:
+        if not cv2.imwrite(str(tmp), np.ascontiguousarray(picture[:, :, ::-1])):
+            raise OSError(f'could not write {out}')
     return dict(pose=pose, num_boxes=0 if boxes is None else len(boxes), note=note)
 
 
@@ -121,15 +129,14 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the demo of the command line ``argv`` and print what it drew; returns the exit
-    status (2, with the error on one line of stderr, for a missing or malformed input)."""
+    status (2, with the error on one line of stderr, for a bad input: module docstring)."""
+    return run_command(_main, argv)
+
+
+def _main(argv: Optional[Sequence[str]]) -> int:
+    """`main` without the error handling."""
     args = parse_args(argv)
-    try:
-        info = run_demo(
-            args.image, args.config, args.checkpoint, args.calib, args.out, args.score_thr
-        )
-    except (FileNotFoundError, ValueError) as exc:
-        print(f'error: {exc}', file=sys.stderr)
-        return 2
+    info = run_demo(args.image, args.config, args.checkpoint, args.calib, args.out, args.score_thr)
     pose = info['pose']
     print(
         f'wrote {args.out}: {info["num_boxes"]} boxes, pitch {pose["pitch"]:+.2f} deg, '

@@ -1,20 +1,34 @@
 """Inputs of the demo and the picture tools: an image, its camera, one test sample.
 
 The camera is a KITTI calibration file (its ``P2``) or the intrinsics written on the command
-line; no info ``.pkl`` is needed. A missing or malformed file raises an error naming it.
+line; no info ``.pkl`` is needed. A missing or malformed file raises an error naming it, and so
+does an image whose size cannot be the camera's (`check_image_camera`), a config without the
+keys the test needs and a checkpoint of another model (`build_detector`).
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mogde_plugin.datasets.kitti_io import pad_to_4x4, read_calib_file
+from mogde_plugin.datasets.kitti_io import check_image_size, pad_to_4x4, read_calib_file
 
-__all__ = ['build_detector', 'load_camera', 'load_image', 'parse_intrinsics', 'prepare_sample']
+__all__ = [
+    'DETECTOR_PURPOSE',
+    'build_detector',
+    'check_image_camera',
+    'load_camera',
+    'load_image',
+    'parse_intrinsics',
+    'prepare_sample',
+]
+
+#: what the keys of a detector's config are read for (in the error of a missing one)
+DETECTOR_PURPOSE = 'the detector and its test pipeline are built from it'
 
 _NUMBER = r'[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?'
 
@@ -95,31 +109,78 @@ def load_image(path: str | Path) -> np.ndarray:
     return img
 
 
+def check_image_camera(image: str | Path, shape: Sequence[int], cam2img: np.ndarray) -> None:
+    """Refuse an image whose size cannot be that of the camera given for it.
+
+    Args:
+        image: the image file (for the message).
+        shape: its ``(H, W, ...)`` shape.
+        cam2img: its ``(3, 4)`` projection (:func:`load_camera`).
+
+    Raises:
+        mogde_plugin.datasets.kitti_io.KittiFormatError: the principal point lies outside the
+            image (:func:`~mogde_plugin.datasets.kitti_io.check_image_size`), names the image.
+    """
+    check_image_size(image, int(shape[0]), int(shape[1]), cam2img)
+
+
+def _dataset_meta(meta: dict, cfg: Any) -> dict:
+    """``model.dataset_meta`` from a checkpoint's meta, as mmdet3d's ``init_model`` sets it
+    (its ``dataset_meta``, else its ``CLASSES``, else the config's ``class_names``)."""
+    if 'dataset_meta' in meta:
+        return dict(meta['dataset_meta'])
+    if 'CLASSES' in meta:
+        return dict(classes=meta['CLASSES'])
+    return dict(classes=cfg.get('class_names'))
+
+
 def build_detector(config: Any, checkpoint: str | Path | None = None) -> Any:
     """Build the detector of ``config`` on CPU, in eval mode, loading ``checkpoint`` if given.
 
+    The model is built by mmdet3d's ``init_model`` without weights; the checkpoint is then
+    read, checked to hold exactly this model's weights and loaded strictly (``init_model``
+    itself would load any checkpoint and only log what does not fit).
+
     Args:
-        config: mmengine config file (or a loaded ``Config``).
+        config: mmengine config file (or a loaded ``Config``); it must hold ``model`` and
+            ``test_dataloader.dataset.pipeline``.
         checkpoint: weights (``.pth``) or None (random initialisation).
 
     Returns:
-        the model, with ``model.cfg`` set (mmdet3d's ``init_model``).
+        the model, with ``model.cfg`` set and, with a checkpoint, ``model.dataset_meta``
+        (``classes`` from the checkpoint's meta or the config, as ``init_model`` sets them).
 
     Raises:
         FileNotFoundError: the config or the checkpoint does not exist (names it).
+        mogde_plugin.utils.config_checks.ConfigKeyError: the config lacks ``model`` or the
+            test pipeline (names the file and the key).
+        ValueError: the checkpoint is not a torch checkpoint, or not one of this model
+            (names the file; :func:`~mogde_plugin.utils.checkpoint.check_checkpoint_matches`).
     """
-    if isinstance(config, (str, Path)) and not Path(config).is_file():
-        raise FileNotFoundError(f'config not found: {config}')
-    if checkpoint is not None and not Path(checkpoint).is_file():
-        raise FileNotFoundError(f'checkpoint not found: {checkpoint}')
     from mmdet3d.apis import init_model
 
     import mogde_plugin  # noqa: F401  (registers the package's modules)
-    from mogde_plugin.utils.checkpoint import allow_mmengine_checkpoint_globals
+    from mogde_plugin.utils.checkpoint import check_checkpoint_matches, read_checkpoint
+    from mogde_plugin.utils.config_checks import (
+        TEST_PIPELINE_KEYS,
+        load_config,
+        require_config_keys,
+    )
 
-    allow_mmengine_checkpoint_globals()
-    ckpt = None if checkpoint is None else str(checkpoint)
-    return init_model(config if not isinstance(config, Path) else str(config), ckpt, device='cpu')
+    if isinstance(config, (str, Path)):
+        where = str(config)
+        cfg = load_config(config, TEST_PIPELINE_KEYS, purpose=DETECTOR_PURPOSE)
+    else:
+        where = 'the config'
+        cfg = config
+        require_config_keys(cfg, TEST_PIPELINE_KEYS, where, DETECTOR_PURPOSE)
+    ckpt = None if checkpoint is None else read_checkpoint(checkpoint)
+    model = init_model(cfg, None, device='cpu')
+    if ckpt is not None:
+        check_checkpoint_matches(model, ckpt['state_dict'], checkpoint, where)
+        model.load_state_dict(ckpt['state_dict'], strict=True)
+        model.dataset_meta = _dataset_meta(ckpt['meta'], cfg)
+    return model
 
 
 def prepare_sample(model: Any, image_path: str | Path, cam2img: np.ndarray) -> dict:
@@ -133,6 +194,10 @@ def prepare_sample(model: Any, image_path: str | Path, cam2img: np.ndarray) -> d
     Returns:
         dict with ``inputs`` (``{'imgs': (1, 3, H, W)}``, normalised) and ``data_samples``
         (one ``Det3DDataSample``), as ``model.data_preprocessor`` gives them.
+
+    Raises:
+        FileNotFoundError / ValueError: the image is missing or unreadable, or its size is not
+            the camera's (:func:`check_image_camera`); each names the image.
     """
     from copy import deepcopy
 
@@ -141,7 +206,7 @@ def prepare_sample(model: Any, image_path: str | Path, cam2img: np.ndarray) -> d
 
     from mogde_plugin.structures.ground_pose import NOMINAL_GROUND_POSE, make_ground_pose
 
-    load_image(image_path)
+    check_image_camera(image_path, load_image(image_path).shape, cam2img)
     cfg = model.cfg
     pipeline = Compose(deepcopy(cfg.test_dataloader.dataset.pipeline))
     box_type_3d, box_mode_3d = get_box_type(

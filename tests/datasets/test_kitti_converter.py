@@ -367,7 +367,7 @@ def test_missing_image_and_cli_error(tmp_path: Path) -> None:
     done = subprocess.run(
         [sys.executable, str(tool), *args], capture_output=True, text=True, timeout=300
     )
-    assert done.returncode == 1
+    assert done.returncode == 2
     assert str(image) in done.stderr
 
 

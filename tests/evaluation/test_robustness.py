@@ -577,11 +577,18 @@ def test_every_model_sees_the_same_perturbation(kitti_root: Path) -> None:
 
 def _checkpoint(path: Path, config: Path, commit: Optional[str] = 'c0ffee') -> Path:
     """A checkpoint as mmengine's Runner saves it (``meta['cfg']``: the training config's text)
-    and MoGDEProvenanceHook marks it (``meta['mogde_provenance']``); one tensor as weights."""
-    meta: dict = dict(cfg=Config.fromfile(str(config)).pretty_text, time='20261219_120000')
+    and MoGDEProvenanceHook marks it (``meta['mogde_provenance']``), with the weights of the
+    config's model (randomly initialised)."""
+    from mmdet3d.registry import MODELS
+    from mmengine.registry import init_default_scope
+
+    cfg = Config.fromfile(str(config))
+    meta: dict = dict(cfg=cfg.pretty_text, time='20261219_120000')
     if commit is not None:
         meta['mogde_provenance'] = dict(git_commit=commit, git_uncommitted=[])
-    torch.save(dict(meta=meta, state_dict=dict(w=torch.zeros(1))), path)
+    init_default_scope('mmdet3d')
+    cfg.model.pop('init_cfg', None)  # random init: nothing to download
+    torch.save(dict(meta=meta, state_dict=MODELS.build(cfg.model).state_dict()), path)
     return path
 
 

@@ -17,6 +17,11 @@ Usage::
     python tools/analysis_tools/benchmark.py --pairs BASE_CFG:MOGDE_CFG [...] --root KITTI_ROOT
     python tools/analysis_tools/benchmark.py --render docs/reports/benchmarks.json \\
         --out docs/reports/benchmarks.md
+
+A bad input (a missing config, a config without the keys the benchmark reads, a KITTI root
+without the frame, a malformed calib or image of the frame, a --render file that is not the
+JSON of a run) stops it with one ``error:`` line naming the file or key and exit status 2,
+before anything is written; the reports are written whole or not at all.
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ from mogde_plugin.analysis.benchmark_report import (
 )
 from mogde_plugin.analysis.records import tool_command, write_text
 from mogde_plugin.utils import data_paths
+from mogde_plugin.utils.command_line import run_command
+from mogde_plugin.utils.config_checks import load_config
 
 TOOL = 'tools/analysis_tools/benchmark.py'
 
@@ -49,10 +56,10 @@ def _pairs(texts: Optional[Sequence[str]]) -> List[List[str]]:
     for t in texts:
         parts = t.split(':')
         if len(parts) != 2 or not all(parts):
-            raise SystemExit(f'--pairs takes BASE_CFG:MOGDE_CFG, got {t!r}')
+            raise ValueError(f'--pairs takes BASE_CFG:MOGDE_CFG, got {t!r}')
         for p in parts:
             if not os.path.isfile(p):
-                raise SystemExit(f'--pairs: config not found: {p}')
+                raise FileNotFoundError(f'--pairs: config not found: {p}')
         out.append(parts)
     return out
 
@@ -61,10 +68,30 @@ def _ints(text: str, what: str) -> List[int]:
     try:
         values = [int(v) for v in text.split(',') if v.strip()]
     except ValueError as err:
-        raise SystemExit(f'{what} takes comma separated integers, got {text!r}') from err
+        raise ValueError(f'{what} takes comma separated integers, got {text!r}') from err
     if not values or min(values) < 1:
-        raise SystemExit(f'{what} takes integers >= 1, got {text!r}')
+        raise ValueError(f'{what} takes integers >= 1, got {text!r}')
     return values
+
+
+def _check_configs(pairs: Sequence[Sequence[str]], modes: Sequence[str]) -> None:
+    """Every config holds the keys the measuring reads (the model, the test data, and for
+    the training step the training data and the optimiser)."""
+    keys = ('model', 'test_dataloader.dataset')
+    if 'train' in modes:
+        keys += ('train_dataloader.dataset', 'optim_wrapper')
+    for config in dict.fromkeys(c for pair in pairs for c in pair):
+        load_config(config, keys, purpose='the benchmark builds the model and runs its pipelines')
+
+
+def _render(path: str, boot: int) -> dict:
+    """The figures of a ``--json`` file, made again."""
+    with open(path) as f:
+        try:
+            raw = json.load(f)
+        except json.JSONDecodeError as err:
+            raise ValueError(f'--render {path}: not JSON ({err})') from None
+    return resummarise(raw, boot)
 
 
 def _write(path: Optional[str], text: str) -> None:
@@ -73,7 +100,8 @@ def _write(path: Optional[str], text: str) -> None:
         LOGGER.info('written %s', path)
 
 
-def main(argv: Optional[Sequence[str]] = None) -> None:
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Measure (or render) and write the reports; returns the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument(
         '--pairs', nargs='+', metavar='BASE_CFG:MOGDE_CFG', help='default: the SMOKE pair'
@@ -93,19 +121,19 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     )
     args = parser.parse_args(argv)
     if args.render:
-        with open(args.render) as f:
-            result = resummarise(json.load(f), args.boot)  # the figures as the code makes them
+        result = _render(args.render, args.boot)  # the figures as the code makes them
     else:
         modes = [m.strip() for m in args.modes.split(',') if m.strip()]
         if not modes or set(modes) - set(MODES):
-            raise SystemExit(f'--modes takes {", ".join(MODES)}, got {args.modes!r}')
+            raise ValueError(f'--modes takes {", ".join(MODES)}, got {args.modes!r}')
         threads = _ints(args.threads, '--threads')
         if args.repeats < 1 or (args.train_repeats is not None and args.train_repeats < 1):
-            raise SystemExit('--repeats and --train-repeats must be >= 1')
+            raise ValueError('--repeats and --train-repeats must be >= 1')
         pairs = _pairs(args.pairs)
         root = args.root if args.root is not None else str(data_paths.kitti_root())
         if not os.path.isdir(os.path.join(root, 'training')):
-            raise SystemExit(f'--root {root}: no training/ folder (a KITTI root is needed)')
+            raise FileNotFoundError(f'--root {root}: no training/ folder (a KITTI root is needed)')
+        _check_configs(pairs, modes)
         logging.basicConfig(
             level=logging.INFO, format='[%(asctime)s] %(message)s', stream=sys.stderr
         )
@@ -127,7 +155,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     if args.json:
         _write(args.json, json.dumps(result, indent=1))
     print(plain(result))
+    return 0
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(run_command(main))

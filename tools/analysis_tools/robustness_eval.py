@@ -30,6 +30,11 @@ detector, ``projects/<D>/configs/<baseline>.py`` (the published recipe),
 model. ``--out-dir`` writes ``robustness.csv`` and ``robustness.md`` there (nothing is written
 without it, besides the runners' own logs under ``--work-dir``, default
 ``work_dirs/robustness/<name>/sigma_<s>``).
+
+A bad input (a missing config or checkpoint, a malformed model spec, a checkpoint trained as
+another model than its config, models tested on different data, a config without the test
+set-up) stops it before any test runs with one ``error:`` line naming the file or key and exit
+status 2.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from __future__ import annotations
 import sys
 
 from mogde_plugin.analysis.robustness_run import main
+from mogde_plugin.utils.command_line import run_command
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(run_command(main))

@@ -30,8 +30,10 @@ Steps:
    ``WORK/raw_metrics.json`` always gets every metric of every test; ``--out`` (markdown) and
    ``--json`` (settings, machine, timings, rows) are written only where given.
 
-Exit status 2 for bad arguments (missing label files, configs that are not a baseline and its
-+MoGDE twin), 1 when a run fails. The run is
+Exit status 2, with one ``error:`` line naming the file or key, for bad arguments (missing or
+malformed label files, a missing config, configs that are not a baseline and its +MoGDE twin,
+a config without the input size to read), raised before anything is generated or trained; 1
+when a run fails. ``--out`` and ``--json`` are written whole or not at all. The run is
 :func:`mogde_plugin.analysis.synthetic_run.run_benchmark`.
 """
 
@@ -50,6 +52,7 @@ from mogde_plugin.analysis.synthetic_run import (
     run_benchmark,
 )
 from mogde_plugin.analysis.synthetic_workers import say
+from mogde_plugin.utils.command_line import run_command
 from mogde_plugin.utils.data_paths import repo_relative
 
 
@@ -138,10 +141,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args, settings = parse_args(argv)
     try:
         result = run_benchmark(settings)
-    except (FileNotFoundError, FileExistsError, ValueError) as err:
-        print(f'error: {err}', file=sys.stderr)
-        return 2
-    except RuntimeError as err:
+    except RuntimeError as err:  # a run failed: not a bad input
         print(f'error: {err}', file=sys.stderr)
         return 1
     print(result.markdown, flush=True)
@@ -154,4 +154,4 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(run_command(main))

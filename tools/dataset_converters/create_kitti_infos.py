@@ -10,8 +10,9 @@ Writes ``OUT_DIR/{prefix}_infos_{split}.pkl`` for every split listed in ``ROOT/I
 The files are what mmdet3d's ``tools/create_data.py kitti`` would write, plus ``ground_pose``
 (``mogde_plugin/datasets/ground_pose_labels.py``; docs/pose_labels.md). LiDAR is optional.
 ``--root`` defaults to the data resolver's KITTI root (``mogde_plugin/utils/data_paths.py``).
-A missing or malformed calib / label / image file stops with an error naming the file and the
-line.
+A missing or malformed calib / label / image file, or an image whose size contradicts its
+calib or labels, stops with one ``error:`` line naming the file (and the line) and exit status
+2; every frame is read before an info file is written, and each is written whole or not at all.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import sys
 import torch
 
 from mogde_plugin.datasets.kitti_converter import create_kitti_infos
-from mogde_plugin.datasets.kitti_io import KittiFormatError
+from mogde_plugin.utils.command_line import run_command
 from mogde_plugin.utils.data_paths import kitti_root
 
 
@@ -52,21 +53,17 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     logging.basicConfig(level=logging.INFO, format='%(levelname)s %(name)s: %(message)s')
     torch.set_num_threads(1)  # the RANSAC is small; parallelism comes from --workers
-    try:
-        written = create_kitti_infos(
-            args.root,
-            args.out_dir,
-            prefix=args.prefix,
-            workers=args.workers,
-            with_plane=args.with_plane,
-        )
-    except (KittiFormatError, FileNotFoundError) as exc:
-        print(f'error: {exc}', file=sys.stderr)
-        return 1
+    written = create_kitti_infos(
+        args.root,
+        args.out_dir,
+        prefix=args.prefix,
+        workers=args.workers,
+        with_plane=args.with_plane,
+    )
     for split, path in written.items():
         print(f'{split}: {path}')
     return 0
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(run_command(main))

@@ -12,7 +12,9 @@ modules it names document the scenes, the camera and the labels); ``--convert`` 
 mmdet3d info files (``DIR/kitti_infos_{train,val,trainval}.pkl``) with the package's
 converter, which is what ``tools/dataset_converters/create_kitti_infos.py --root DIR`` does.
 Defaults: the labels of the data resolver's ``kitti_labels`` (all 7481 files), the calibration
-of its KITTI frame 000008.
+of its KITTI frame 000008. Missing or malformed labels or calibration (or an image beside the
+calibration whose size is not the calibration's) stop it with one ``error:`` line naming the
+file and exit status 2, before anything is written.
 """
 
 from __future__ import annotations
@@ -22,12 +24,13 @@ import sys
 import time
 from typing import Optional, Sequence
 
-from mogde_plugin.datasets.kitti_io import KittiFormatError, KittiMissingFileError
 from mogde_plugin.datasets.synthetic_kitti import write_synthetic_kitti
 from mogde_plugin.datasets.synthetic_scene import POSE_DISTRIBUTIONS
+from mogde_plugin.utils.command_line import run_command
 
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
+    """Command-line arguments."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--out', required=True, help='output KITTI root')
     parser.add_argument('--num', type=int, required=True, help='number of frames')
@@ -48,26 +51,23 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Render (and convert) the data set; returns the exit status."""
     args = parse_args(argv)
     t0 = time.perf_counter()
-    try:
-        meta = write_synthetic_kitti(
-            args.out,
-            args.num,
-            args.seed,
-            first=args.first,
-            val_fraction=args.val_fraction,
-            pose_sigma=args.pose_sigma,
-            pose_dist=args.pose_dist,
-            size=args.size,
-            label_dir=args.label_dir,
-            calib_file=args.calib,
-            workers=args.workers,
-            progress=not args.no_progress,
-        )
-    except (ValueError, KittiMissingFileError, KittiFormatError) as err:
-        print(f'error: {err}', file=sys.stderr)
-        return 2
+    meta = write_synthetic_kitti(
+        args.out,
+        args.num,
+        args.seed,
+        first=args.first,
+        val_fraction=args.val_fraction,
+        pose_sigma=args.pose_sigma,
+        pose_dist=args.pose_dist,
+        size=args.size,
+        label_dir=args.label_dir,
+        calib_file=args.calib,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
     seconds = time.perf_counter() - t0
     objects = sum(f['num_objects'] for f in meta['frames'])
     print(
@@ -83,4 +83,4 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(run_command(main))

@@ -16,6 +16,11 @@ every mmcv DCNv2 is exported as MoGDEDCNv2 (mogde_plugin.models.layers.deform_co
 layer and parameters computed with standard ONNX operators, so onnxruntime runs the graph.
 --mmcv-dcn keeps mmcv's custom operator (mmcv::MMCVModulatedDeformConv2d) instead, for
 runtimes that have mmcv's operators; onnxruntime cannot run that graph (no --verify).
+
+A bad input (a missing or malformed config, checkpoint, image or calib; a config without the
+model or the test pipeline; a checkpoint of another model; an image whose size is not the
+calib's) stops the export with one ``error:`` line naming it and exit status 2. The graph is
+written under a temporary name and moved onto --out when the export has finished.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from mogde_plugin.deployment import (
     max_abs_differences,
     run_onnxruntime,
 )
+from mogde_plugin.utils.command_line import run_command
 from mogde_plugin.utils.data_paths import embedded_kitti_root
 from mogde_plugin.visualization import build_detector, load_camera, prepare_sample
 
@@ -53,12 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.verify and args.mmcv_dcn:
         p.error('--verify runs onnxruntime, which has no mmcv DCNv2 operator: drop --mmcv-dcn')
-    try:
-        model = build_detector(args.config, args.checkpoint)
-        data = prepare_sample(model, args.image, load_camera(args.calib))
-    except (FileNotFoundError, ValueError) as exc:
-        print(f'error: {exc}', file=sys.stderr)
-        return 2
+    model = build_detector(args.config, args.checkpoint)
+    data = prepare_sample(model, args.image, load_camera(args.calib))
     img = data['inputs']['imgs']
     cam2img = torch.as_tensor(data['data_samples'][0].metainfo['input_cam2img'])[None, :3].float()
     names = export_onnx(model, args.out, img, cam2img, pure_dcn=not args.mmcv_dcn)
@@ -75,4 +77,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(run_command(main))

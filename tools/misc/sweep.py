@@ -20,6 +20,12 @@ A failing run stops the sweep with exit status 1 and the path of its log (``--ke
 runs the others first). The summary (mean +- std over seeds per config, rows chosen by
 ``--table-metrics`` fnmatch patterns) is printed; ``--out`` writes the runs as CSV (``.csv``),
 the summary table (``.md``) or everything (``.json``); nothing is written without it.
+A bad input stops the sweep before any run starts, with one ``error:`` line naming the file or
+key and exit status 2: a missing config, a config without the keys a training reads
+(``model``, ``train_dataloader.dataset``, ``train_cfg``, ``optim_wrapper``), or a
+``--cfg-options`` key with no place in the config (``foo.bar=1``, where the config has no
+``foo``; mmengine would add it and the run would ignore it;
+:func:`mogde_plugin.utils.config_checks.check_cfg_options`).
 Relative paths in the configs (``data_root``) resolve against the current directory, as for
 ``mim train``. The numbers are computed by ``mogde_plugin.analysis.sweep``, the runs run by
 ``mogde_plugin.analysis.sweep_run``.
@@ -37,11 +43,14 @@ from mogde_plugin.analysis.sweep import (
     format_markdown,
     load_run_result,
     mim_train_command,
+    parse_cfg_options,
     plan_sweep,
     run_is_finished,
     summarize,
 )
 from mogde_plugin.analysis.sweep_run import OUT_SUFFIXES, run_runs, write_reports
+from mogde_plugin.utils.command_line import run_command
+from mogde_plugin.utils.config_checks import TRAINING_KEYS, load_config
 
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
@@ -89,12 +98,11 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the sweep; the exit status (0 all runs finished, 1 a run failed, 2 bad input)."""
     args = parse_args(argv)
-    try:
-        runs = plan_sweep(args.configs, args.seeds, args.work_dir, args.cfg_options)
-        finished = {run: run_is_finished(run) for run in runs}
-    except (FileNotFoundError, ValueError) as err:
-        print(f'sweep: {err}', file=sys.stderr)
-        return 2
+    runs = plan_sweep(args.configs, args.seeds, args.work_dir, args.cfg_options)
+    options = parse_cfg_options(args.cfg_options)
+    for config in dict.fromkeys(run.config for run in runs):
+        load_config(config, TRAINING_KEYS, options, purpose='the sweep trains it')
+    finished = {run: run_is_finished(run) for run in runs}
     print(
         f'[sweep] {len(runs)} runs, {sum(finished.values())} finished before, in '
         f'{Path(args.work_dir).resolve()}',
@@ -125,4 +133,4 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(run_command(main))
