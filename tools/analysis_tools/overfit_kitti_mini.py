@@ -53,6 +53,7 @@ from mogde_plugin.analysis.overfit_run import (
 )
 from mogde_plugin.analysis.records import tool_command
 from mogde_plugin.utils import data_paths
+from mogde_plugin.utils.command_line import run_command
 
 
 def parse_args(argv: Optional[List[str]] = None) -> OverfitSettings:
@@ -155,4 +156,4 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(run_command(main))
