@@ -27,6 +27,9 @@ PathLike = Union[str, Path]
 
 __all__ = [
     'CRITERIA',
+    'NEAR_REGIONS',
+    'format_near_heights',
+    'near_ground_heights',
     'GOAL_ANGLE_DEG',
     'GOAL_DHEIGHT_CM',
     'SELECTION_CRITERIA',
@@ -418,6 +421,70 @@ def leave_one_out_report(
         angles_deg=angles.tolist(),
         dheights_cm=dheights.tolist(),
     )
+
+
+#: The near-camera regions of `near_ground_heights`: (z_max, |x| max) in metres.
+NEAR_REGIONS: Tuple[Tuple[float, float], ...] = ((10.0, 3.0), (15.0, 4.0), (20.0, 4.0))
+
+
+def near_ground_heights(
+    frames: Sequence[LidarPlaneFrame],
+    regions: Sequence[Tuple[float, float]] = NEAR_REGIONS,
+    band: float = 0.15,
+    config: LidarGroundConfig = LidarGroundConfig(),
+) -> Dict[str, Any]:
+    """How far the planes file lies from the LiDAR ground right in front of the camera.
+
+    The LiDAR plane's normal is kept; its offset is replaced by the median offset of the scan
+    points in a near region (``0 < z < z_max``, ``|x| < x_max``) within ``band`` of the plane.
+    That plane passes through the measured road next to the car, so its height difference to
+    the planes file is what no plane through that road can undercut (up to the small change
+    of normal): a lower bound of what any fit of this ground can reach against that file.
+
+    Args:
+        frames: the frames (:func:`load_lidar_plane_frames`).
+        regions: ``(z_max, x_max)`` near regions, metres.
+        band: points farther than this from the LiDAR plane are not ground (m).
+        config: the LiDAR fit.
+
+    Returns:
+        ``rows``: per frame ``frame``, ``lidar`` (``angle_deg`` / ``dheight_cm`` of the LiDAR
+        plane) and ``near`` (per region ``z_max``, ``x_max``, ``points``, ``dheight_cm``:
+        the near-ground plane minus the planes file, None with fewer than 30 points).
+    """
+    rows = []
+    for fr in frames:
+        fit = fit_lidar_ground(fr.points, fr.calib, config)
+        normal, pts = fit.plane[:3], fit.points_rect
+        near_ground = np.abs(pts @ normal + fit.plane[3]) < band
+        near = []
+        for z_max, x_max in regions:
+            m = near_ground & (pts[:, 2] > 0) & (pts[:, 2] < z_max) & (np.abs(pts[:, 0]) < x_max)
+            dh = None
+            if m.sum() >= 30:
+                plane = np.r_[normal, -np.median(pts[m] @ normal)]
+                dh = plane_difference(plane, fr.reference)['dheight_cm']
+            near.append(dict(z_max=z_max, x_max=x_max, points=int(m.sum()), dheight_cm=dh))
+        rows.append(
+            dict(frame=fr.frame, lidar=plane_difference(fit.plane, fr.reference), near=near)
+        )
+    return dict(rows=rows, band_m=band)
+
+
+def format_near_heights(report: Dict[str, Any]) -> str:
+    """The table of :func:`near_ground_heights` (markdown)."""
+    regions = (
+        [(n['z_max'], n['x_max']) for n in report['rows'][0]['near']] if report['rows'] else []
+    )
+    head = ['frame', 'LiDAR plane: deg', 'dh cm'] + [
+        f'near ground z < {z:g} m, |x| < {x:g} m: dh cm' for z, x in regions
+    ]
+    lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
+    for r in report['rows']:
+        cells = [r['frame'], f'{r["lidar"]["angle_deg"]:.2f}', f'{r["lidar"]["dheight_cm"]:+.1f}']
+        cells += ['-' if n['dheight_cm'] is None else f'{n["dheight_cm"]:+.1f}' for n in r['near']]
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines) + '\n'
 
 
 def split_report(

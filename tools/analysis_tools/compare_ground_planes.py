@@ -16,6 +16,11 @@ difference| over the frames where both planes exist
 Usage::
 
     python tools/analysis_tools/compare_ground_planes.py [--root ../shared/kitti_mini] [--json]
+        [--near]
+
+``--near`` prints instead how far each planes file lies from the LiDAR ground right in front
+of the camera (``near_ground_heights``: the LiDAR normal, offset from the scan points within
+10-20 m of the camera): a lower bound of the height difference any fit can reach.
 """
 
 from __future__ import annotations
@@ -24,14 +29,29 @@ import sys
 from typing import List, Optional
 
 from mogde_plugin.analysis.cli import kitti_report_parser, run_report
-from mogde_plugin.analysis.ground_planes import compare_planes, format_comparison
+from mogde_plugin.analysis.ground_planes import (
+    compare_planes,
+    format_comparison,
+    format_near_heights,
+    load_lidar_plane_frames,
+    near_ground_heights,
+)
 
 
 def main(argv: Optional[List[str]] = None) -> int:
     """Print the per-frame table and the medians (or JSON)."""
     parser = kitti_report_parser(__doc__)
     parser.add_argument('--json', action='store_true', help='print JSON instead of a table')
+    parser.add_argument(
+        '--near', action='store_true', help='the planes files against the near-camera ground'
+    )
     args = parser.parse_args(argv)
+    if args.near:
+        return run_report(
+            lambda: near_ground_heights(load_lidar_plane_frames(args.root)),
+            format_near_heights,
+            args.json,
+        )
     return run_report(lambda: compare_planes(args.root), format_comparison, args.json)
 
 
