@@ -64,6 +64,7 @@ EXPECTED = {
         'MoGDERandomResize3D',
         'MoGDEPack3DDetInputs',
         'LoadStockGroundPose',
+        'ShuffledGroundPose',
         'RandomCropScale',
         *CORES['TRANSFORMS'],
     ],

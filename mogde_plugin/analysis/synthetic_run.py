@@ -58,6 +58,7 @@ __all__ = [
     'DEFAULT_CONFIGS',
     'MODEL_LABELS',
     'POSE_VARIANTS',
+    'check_same_draws',
     'BenchmarkResult',
     'BenchmarkSettings',
     'header_markdown',
@@ -83,8 +84,12 @@ TRAIN_ANN = 'kitti_infos_train.pkl'
 VAL_ANN = 'kitti_infos_val.pkl'
 EVALUATOR = 'MoGDEDistanceKittiMetric'
 #: GDE pose sources the +MoGDE model can be re-tested with, and their report names
-POSE_VARIANTS = ('gt', 'nominal')
-VARIANT_LABELS = {'gt': '+MoGDE (true pose)', 'nominal': '+MoGDE (nominal pose)'}
+POSE_VARIANTS = ('gt', 'nominal', 'shuffled')
+VARIANT_LABELS = {
+    'gt': '+MoGDE (true pose)',
+    'nominal': '+MoGDE (nominal pose)',
+    'shuffled': "+MoGDE (another scene's ground)",
+}
 RAW_METRICS = 'raw_metrics.json'
 
 shown_path = data_paths.repo_relative
@@ -292,11 +297,24 @@ def test_config(
     config: Path, work_dir: Path, data_root: Path, seed: int, pose_source: Optional[str] = None
 ):
     """The config that tests on ``data_root``'s val infos (``load_from`` set by the worker);
-    ``pose_source`` switches the GDE's pose (``'gt'``, ``'nominal'``) of a +MoGDE config."""
+    ``pose_source`` switches the GDE's pose of a +MoGDE config: ``'gt'``, ``'nominal'``, or
+    ``'shuffled'`` (the true pose of another scene: ``pose_source='gt'`` after
+    ``ShuffledGroundPose``, inserted right after ``LoadGroundPose``)."""
     from mmengine.config import Config
 
     cfg = Config.fromfile(str(config))
-    if pose_source is not None:
+    if pose_source == 'shuffled':
+        cfg.model.gde.pose_source = 'gt'
+        pipeline = cfg.test_dataloader.dataset.pipeline
+        at = [i for i, step in enumerate(pipeline) if step['type'] == 'LoadGroundPose']
+        if not at:
+            raise ValueError(
+                f'{config}: the shuffled-ground test needs LoadGroundPose in the test pipeline'
+            )
+        pipeline.insert(
+            at[0] + 1, dict(type='ShuffledGroundPose', ann_file=str(data_root / VAL_ANN))
+        )
+    elif pose_source is not None:
         cfg.model.gde.pose_source = pose_source
     _common(cfg, work_dir, f'{work_dir.parent.name}_{work_dir.name}', seed)
     for key in ('train_dataloader', 'train_cfg', 'optim_wrapper', 'param_scheduler'):
@@ -434,6 +452,29 @@ def _plan_tasks(
     return tasks
 
 
+def check_same_draws(draws: dict[str, Optional[list]]) -> None:
+    """Refuse trainings that did not see the same samples and augmentation draws.
+
+    Args:
+        draws: per run name (in run order) its `DrawRecordHook` record, or None for a reused
+            training that did not record one (not compared).
+
+    Raises:
+        RuntimeError: a recorded run whose record differs from the first recorded one
+            (`draw_differences`), naming both and the first differences.
+    """
+    recorded = [(n, d) for n, d in draws.items() if d is not None]
+    for name, record in recorded[1:]:
+        first, ref = recorded[0]
+        why = draw_differences(ref, record)
+        if len(ref) != len(record):
+            why.append(f'{len(ref)} recorded iterations != {len(record)}')
+        if why:
+            raise RuntimeError(
+                f'{name} did not train on the samples and draws of {first}: ' + '; '.join(why[:3])
+            )
+
+
 def run_benchmark(settings: BenchmarkSettings) -> BenchmarkResult:
     """Generate, train, test; write ``WORK/raw_metrics.json``; return the report.
 
@@ -505,13 +546,7 @@ def run_benchmark(settings: BenchmarkSettings) -> BenchmarkResult:
     )
     results = run_all(tasks, settings.jobs)
     draws = {n: results[n].get('draws') for n in names}
-    if all(d is not None for d in draws.values()):
-        why = draw_differences(draws[names[0]], draws[names[1]])
-        if why:
-            raise RuntimeError(
-                f'{names[1]} did not train on the samples and draws of {names[0]}: '
-                + '; '.join(why[:3])
-            )
+    check_same_draws(draws)
 
     # 4. report
     labels = dict(zip(names, MODEL_LABELS))

@@ -168,3 +168,18 @@ def test_overfit_run_records_draws_and_refuses_other_ones(tmp_path: Path) -> Non
     other = [[dict(d, sample_idx=5) for d in batch]]
     with pytest.raises(RuntimeError, match='sample_idx 5 != 0'):
         run_config('again', MINI_BASE, cfg(1), 0, draw_iters=4, reference_draws=other)
+
+
+def test_synthetic_benchmark_refuses_trainings_with_other_draws() -> None:
+    """The synthetic benchmark's check of its two trainings' records (the records as
+    `DrawRecordHook` makes them: per iteration, per sample)."""
+    from mogde_plugin.analysis.synthetic_run import check_same_draws
+
+    first = [[dict(sample_idx=0, flip=False)], [dict(sample_idx=3, flip=True)]]
+    check_same_draws({'smoke': first, 'mogde-smoke': [list(b) for b in first]})
+    check_same_draws({'smoke': first, 'mogde-smoke': None})  # reused, unrecorded: not compared
+    flipped = [[dict(sample_idx=0, flip=False)], [dict(sample_idx=3, flip=False)]]
+    with pytest.raises(RuntimeError, match=r'mogde-smoke did not train .* of smoke: iteration 1'):
+        check_same_draws({'smoke': first, 'mogde-smoke': flipped})
+    with pytest.raises(RuntimeError, match='2 recorded iterations != 1'):
+        check_same_draws({'smoke': first, 'mogde-smoke': first[:1]})

@@ -485,7 +485,17 @@ def test_run_pose_variant_switches_only_the_gde_pose(tmp_path: Path) -> None:
     plain = run.test_config(MOGDE, tmp_path / 'a', tmp_path, 0)
     for source in run.POSE_VARIANTS:
         cfg = run.test_config(MOGDE, tmp_path / 'a', tmp_path, 0, source)
-        assert cfg.model.gde.pose_source == source != plain.model.gde.pose_source
+        want = 'gt' if source == 'shuffled' else source  # another scene's true pose
+        assert cfg.model.gde.pose_source == want != plain.model.gde.pose_source
         cfg.model.gde.pose_source = plain.model.gde.pose_source
         assert cfg.model == plain.model
         assert cfg.test_evaluator == plain.test_evaluator
+        steps = [p['type'] for p in cfg.test_dataloader.dataset.pipeline]
+        base_steps = [p['type'] for p in plain.test_dataloader.dataset.pipeline]
+        if source == 'shuffled':
+            at = base_steps.index('LoadGroundPose') + 1
+            assert steps == base_steps[:at] + ['ShuffledGroundPose'] + base_steps[at:]
+            shuffle = cfg.test_dataloader.dataset.pipeline[at]
+            assert shuffle['ann_file'] == str(tmp_path / run.VAL_ANN)
+        else:
+            assert steps == base_steps

@@ -11,7 +11,7 @@ Usage::
     python tools/analysis_tools/synthetic_benchmark.py [--work-dir work_dirs/synthetic_benchmark]
         [--configs BASE MOGDE] [--num-train 2000] [--num-val 100] [--train-sigma 1.0]
         [--sigmas 0 1 2 3] [--size 1242 375] [--seed 0] [--iters N] [--jobs 2] [--label-dir DIR]
-        [--pose-variants gt nominal] [--reuse-checkpoints]
+        [--pose-variants gt nominal shuffled] [--reuse-checkpoints]
         [--out docs/reports/synthetic_run.md] [--json docs/reports/synthetic_run.json]
 
 Steps:
@@ -103,7 +103,8 @@ def parse_args(
         default=[],
         help="also test the trained +MoGDE model with its GDE's pose_source switched: 'gt' "
         "(the frame's exact pose: what a perfect pose head would give), 'nominal' (zero pitch "
-        'and roll: the ground depth of a fixed camera)',
+        "and roll: the ground depth of a fixed camera), 'shuffled' (the exact pose of another "
+        'scene: is the ground depth used at all?)',
     )
     parser.add_argument(
         '--reuse-checkpoints',

@@ -18,7 +18,7 @@ A pipeline of stock mmdet3d transforms gets the ground-pose labels from
 from .camera_pose import RandomCameraPose
 from .camera_state import CAMERA_KEYS, CameraTrackingTransform
 from .formatting import MOGDE_META_KEYS, STOCK_META_KEYS, MoGDEPack3DDetInputs
-from .ground_pose import LoadGroundPose, LoadStockGroundPose
+from .ground_pose import LoadGroundPose, LoadStockGroundPose, ShuffledGroundPose
 from .ground_pose_hook import MoGDEGroundPoseHook
 from .image_transforms import (
     MoGDEAffineResize,
@@ -35,6 +35,7 @@ __all__ = [
     'CameraTrackingTransform',
     'LoadGroundPose',
     'LoadStockGroundPose',
+    'ShuffledGroundPose',
     'MoGDEAffineResize',
     'MoGDEGroundPoseHook',
     'MoGDEPack3DDetInputs',

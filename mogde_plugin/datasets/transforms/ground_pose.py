@@ -33,7 +33,7 @@ from mogde_plugin.structures.ground_pose import (
 
 from .camera_state import CAMERA_KEYS, CameraTrackingTransform
 
-__all__ = ['LoadGroundPose', 'LoadStockGroundPose']
+__all__ = ['LoadGroundPose', 'LoadStockGroundPose', 'ShuffledGroundPose']
 
 
 def _finite_number(value: Any) -> bool:
@@ -244,3 +244,65 @@ def _is_identity(key: str, value: Any) -> bool:
     if key == 'pcd_scale_factor':
         return bool(np.allclose(v, 1.0))
     return bool(np.allclose(v, 0.0))
+
+
+@TRANSFORMS.register_module()
+class ShuffledGroundPose(BaseTransform):
+    """Give every sample the ground pose of another sample of the same info file.
+
+    The test-time ablation "is the ground depth used?": a +MoGDE detector tested with the GDE's
+    ``pose_source='gt'`` after this transform builds its ground depth from another scene's
+    pose, so any AP it loses is AP the ground depth carried. Sample ``i`` (in the info file's
+    order) gets the pose of sample ``(i + offset) mod N``: a fixed derangement, the same in
+    every run. Put it right after :class:`LoadGroundPose`, in a pipeline without flips or
+    camera-pose changes (the poses are those of the unmoved cameras).
+
+    Required keys: ``sample_idx``. Modified keys: ``ground_pose`` (and
+    ``ground_pose_shuffled_from``: the sample whose pose it is).
+
+    Args:
+        ann_file: the mmdet3d info file (``data_list`` with ``sample_idx`` and ``ground_pose``).
+        offset: how many samples on the pose is taken from; not a multiple of the sample count.
+
+    Raises:
+        FileNotFoundError / ValueError: a missing file, fewer than 2 samples, a sample without
+            ``ground_pose``, or an offset that gives a sample its own pose (named).
+        KeyError (per sample): a ``sample_idx`` the info file does not hold.
+    """
+
+    def __init__(self, ann_file: str, offset: int = 1) -> None:
+        import os
+
+        import mmengine
+
+        if not os.path.isfile(ann_file):
+            raise FileNotFoundError(f'ShuffledGroundPose: info file not found: {ann_file}')
+        infos = mmengine.load(ann_file)
+        data = infos.get('data_list') if isinstance(infos, dict) else None
+        if not isinstance(data, list) or len(data) < 2:
+            raise ValueError(f'ShuffledGroundPose: {ann_file} needs a data_list of >= 2 samples')
+        missing = [str(d.get('sample_idx')) for d in data if not d.get('ground_pose')]
+        if missing:
+            raise ValueError(
+                f'ShuffledGroundPose: samples {missing[:5]} of {ann_file} have no ground_pose'
+            )
+        n = len(data)
+        if int(offset) % n == 0:
+            raise ValueError(
+                f'ShuffledGroundPose: offset {offset} gives every sample of {ann_file} ({n}) '
+                'its own pose'
+            )
+        ids = [int(d['sample_idx']) for d in data]
+        self.poses = {i: dict(d['ground_pose']) for i, d in zip(ids, data)}
+        self.source_of = {ids[k]: ids[(k + int(offset)) % n] for k in range(n)}
+        self.ann_file, self.offset = ann_file, int(offset)
+
+    def transform(self, results: dict) -> dict:
+        """Replace ``results['ground_pose']`` with the pose of the sample ``offset`` on."""
+        idx = int(results['sample_idx'])
+        if idx not in self.source_of:
+            raise KeyError(f'ShuffledGroundPose: sample {idx} is not in {self.ann_file}')
+        source = self.source_of[idx]
+        results['ground_pose'] = dict(self.poses[source])
+        results['ground_pose_shuffled_from'] = source
+        return results
