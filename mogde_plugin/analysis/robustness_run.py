@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 from mogde_plugin.analysis.config_variants import perturbed_config
+from mogde_plugin.analysis.records import write_text
 from mogde_plugin.analysis.robustness import (
     benchmark_rows,
     car_ap40,
@@ -270,9 +271,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     markdown = rows_to_markdown(rows, args.seed)
     if args.out_dir:
         out = Path(args.out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / 'robustness.csv').write_text(rows_to_csv(rows))
-        (out / 'robustness.md').write_text(markdown)
+        write_text(out / 'robustness.csv', rows_to_csv(rows))
+        write_text(out / 'robustness.md', markdown)
     if args.json:
         print(json.dumps(dict(seed=args.seed, models=models, rows=rows)))
     else:

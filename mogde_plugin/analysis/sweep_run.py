@@ -17,6 +17,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Optional
 
+from mogde_plugin.analysis.records import write_text
 from mogde_plugin.analysis.sweep import (
     TEST_LOG_NAME,
     TEST_SUBDIR,
@@ -136,14 +137,13 @@ def write_reports(
     table: str,
 ) -> None:
     """Each path by its suffix (`OUT_SUFFIXES`): the runs as CSV (`format_csv`), ``table``
-    (markdown), or `sweep_json`."""
+    (markdown), or `sweep_json`; each written whole or not at all (`write_text`)."""
     for out in paths:
         path = Path(out)
-        path.parent.mkdir(parents=True, exist_ok=True)
         if path.suffix == '.csv':
-            path.write_text(format_csv(loaded))
+            write_text(path, format_csv(loaded))
         elif path.suffix == '.md':
-            path.write_text(table + '\n')
+            write_text(path, table + '\n')
         else:
-            path.write_text(json.dumps(sweep_json(loaded, summary), indent=1) + '\n')
+            write_text(path, json.dumps(sweep_json(loaded, summary), indent=1) + '\n')
         print(f'[sweep] wrote {path}')

@@ -5,9 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from data_helpers import EMBEDDED
 from mmengine.config import Config
 
 from mogde_plugin.analysis.iteration_profile import format_profile, profile_training
+from mogde_plugin.analysis.overfit_run import make_data_root
 from mogde_plugin.utils.data_paths import repo_root
 
 CONFIG = (
@@ -19,6 +21,9 @@ CONFIG = (
 def test_stages_partition_a_real_iteration(tmp_path: Path) -> None:
     cfg = Config.fromfile(str(CONFIG))
     cfg.work_dir = str(tmp_path)
+    root = make_data_root(['000008', '000021'], EMBEDDED, tmp_path / 'data')  # fresh infos
+    cfg.train_dataloader.dataset.data_root = str(root) + '/'
+    cfg.train_dataloader.dataset.ann_file = 'kitti_infos_train.pkl'
     for step in cfg.train_dataloader.dataset.pipeline:
         if step['type'].endswith('AffineResize'):
             step['img_scale'] = (128, 64)
