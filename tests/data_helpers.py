@@ -12,7 +12,6 @@ Setting ``MOGDE_DATA`` to an empty folder hides ``../shared`` (the layout of a f
 
 from __future__ import annotations
 
-from collections.abc import Iterable
 from pathlib import Path
 
 import pytest
@@ -66,29 +65,3 @@ def requires_kitti_labels(needs: str) -> pytest.MarkDecorator:
     return pytest.mark.skipif(
         KITTI_LABELS is None, reason=f'kitti_labels: needs {needs} ({_WHERE})'
     )
-
-
-def params_or_skip(values: Iterable, available: bool, what: str, ids=None) -> list:
-    """Parametrisation values that never collect silently to nothing.
-
-    Args:
-        values: the values (e.g. a sorted glob).
-        available: whether the data set they come from was found.
-        what: a few words naming the data, for the skip reason or the error.
-        ids: optional function giving each value's test id (e.g. ``lambda p: p.name``).
-
-    Returns:
-        ``list(values)``, or one skipped parameter naming ``what`` when the data is absent.
-
-    Raises:
-        FileNotFoundError: the data set was found but ``values`` is empty (a broken copy must
-            fail, not pass with zero cases).
-    """
-    values = list(values)
-    if not available:
-        return [pytest.param(None, marks=pytest.mark.skip(reason=f'needs {what} ({_WHERE})'))]
-    if not values:
-        raise FileNotFoundError(f'{what}: the data set was found but holds no files')
-    if ids is not None:
-        return [pytest.param(v, id=ids(v)) for v in values]
-    return values

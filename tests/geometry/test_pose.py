@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
-from data_helpers import KITTI_MINI, params_or_skip
+from data_helpers import KITTI_MINI
 
 from mogde_plugin.geometry import (
     ground_normal,
@@ -20,13 +18,16 @@ from mogde_plugin.geometry import (
 
 from ._refs import rot_x, rot_y, rot_z
 
-#: the first planes files of kitti_mini (the embedded frames have none)
-PLANE_FILES = params_or_skip(
-    sorted((KITTI_MINI / 'training' / 'planes').glob('*.txt'))[:4] if KITTI_MINI else [],
-    KITTI_MINI is not None,
-    'the planes files of kitti_mini',
-    ids=lambda p: p.name,
-)
+#: The fourth line of the first four planes files of kitti_mini (KITTI's third-party ground
+#: planes, ``a b c d`` with ``a x + b y + c z + d = 0`` in the camera frame), typed in: the
+#: embedded frames have no planes files. With kitti_mini present the test checks these are
+#: the files' values.
+PLANES = {
+    '000000.txt': '-7.051729e-03 -9.997791e-01 -1.980151e-02 1.680367e+00',
+    '000001.txt': '-1.851372e-02 -9.998285e-01 -5.362325e-04 1.678761e+00',
+    '000002.txt': '-8.587473e-03 -9.995657e-01 2.818883e-02 1.519515e+00',
+    '000003.txt': '-4.009626e-02 -9.986394e-01 3.334112e-02 1.473070e+00',
+}
 RNG = np.random.default_rng(0)
 POSES = RNG.uniform(-np.radians(10), np.radians(10), size=(20, 2))
 
@@ -103,9 +104,14 @@ def test_plane_points_are_at_height_along_normal() -> None:
         assert abs(a * X[0] + b * X[1] + c * X[2] + d) < 1e-12
 
 
-@pytest.mark.parametrize('path', PLANE_FILES)
-def test_real_kitti_planes_files(path: Path) -> None:
-    vals = np.array([float(v) for v in path.read_text().split('\n')[3].split()])
+@pytest.mark.parametrize('name', sorted(PLANES))
+def test_real_kitti_planes_files(name: str) -> None:
+    vals = np.array([float(v) for v in PLANES[name].split()])
+    if KITTI_MINI is not None:
+        path = KITTI_MINI / 'training' / 'planes' / name
+        np.testing.assert_array_equal(
+            [float(v) for v in path.read_text().split('\n')[3].split()], vals
+        )
     pitch, roll, h = plane_to_pose(vals)
     # KITTI's planes: camera ~1.65-1.75 m above the road, a few degrees at most.
     assert 1.4 < h < 1.9
