@@ -36,6 +36,7 @@ from mmengine.structures import InstanceData
 
 import mogde_plugin  # noqa: F401  (registers the transforms and MoGDEKittiMetric)
 from mogde_plugin.analysis import robustness_run
+from mogde_plugin.analysis.config_pairs import PAIR_SHARED_KEYS
 from mogde_plugin.analysis.config_variants import perturbed_config, perturbed_pose_variant
 from mogde_plugin.analysis.robustness import perturbed_test_pipeline
 from mogde_plugin.datasets.kitti_converter import create_kitti_infos
@@ -466,26 +467,9 @@ BASELINES = {
     'MonoPair': 'monopair_dla34_dlaneck_gn-all_4xb8-6x_kitti-mono3d',
     'M3DRPN': 'm3drpn_dla34_dlaneck-s16_gn-all_1xb2-50ki_kitti-mono3d',
 }
-#: every config key besides the training data that the pose-aug configs must keep
-KEPT_KEYS = (
-    'model',
-    'val_dataloader',
-    'test_dataloader',
-    'val_evaluator',
-    'test_evaluator',
-    'train_cfg',
-    'val_cfg',
-    'test_cfg',
-    'optim_wrapper',
-    'param_scheduler',
-    'randomness',
-    'default_hooks',
-    'custom_hooks',
-    'env_cfg',
-    'auto_scale_lr',
-    'load_from',
-    'resume',
-)
+#: every config key besides the training data that the pose-aug configs must keep: the model
+#: and what a +MoGDE twin keeps too (config_pairs.PAIR_SHARED_KEYS) but the training loader
+KEPT_KEYS = ('model', *(k for k in PAIR_SHARED_KEYS if k != 'train_dataloader'))
 
 
 def _config(project: str, name: str) -> Config:
