@@ -381,8 +381,24 @@ class OverfitScoreHook(Hook):
         self.train_start: Optional[float] = None
         self.train_seconds: Optional[float] = None
 
+    def _head_test_cfg(self, runner: Runner) -> dict:
+        """The head's ``test_cfg``, checked to hold every ``also_score`` key."""
+        head = getattr(unwrapped_model(runner), 'bbox_head', None)
+        test_cfg = getattr(head, 'test_cfg', None)
+        for key, _ in self.also_score:
+            if not isinstance(test_cfg, dict):
+                raise AttributeError(f'also_score {key}: the model has no bbox_head.test_cfg')
+            if key not in test_cfg:
+                raise KeyError(
+                    f'also_score {key}: not a test setting of {type(head).__name__} '
+                    f'(it has {sorted(test_cfg)})'
+                )
+        return test_cfg
+
     def before_train(self, runner: Runner) -> None:
-        """Score the initial model; start the training clock."""
+        """Check the ``also_score`` keys (before any training); score the initial model; start
+        the training clock."""
+        self._head_test_cfg(runner)
         self.scores['before'], self.gt_annos = score_frames(
             runner, self.dataloader, self.evaluator_cfg, 'before', self.no_pose_sources
         )
@@ -408,24 +424,17 @@ class OverfitScoreHook(Hook):
         self.scores['after'], _ = score_frames(
             runner, self.dataloader, self.evaluator_cfg, 'after', self.no_pose_sources
         )
-        head = getattr(unwrapped_model(runner), 'bbox_head', None)
+        test_cfg = self._head_test_cfg(runner)
         for key, value in self.also_score:
-            if head is None or not isinstance(getattr(head, 'test_cfg', None), dict):
-                raise AttributeError(f'also_score {key}: the model has no bbox_head.test_cfg')
-            if key not in head.test_cfg:
-                raise KeyError(
-                    f'also_score {key}: not a test setting of {type(head).__name__} '
-                    f'(it has {sorted(head.test_cfg)})'
-                )
-            kept = head.test_cfg[key]
-            head.test_cfg[key] = value
+            kept = test_cfg[key]
+            test_cfg[key] = value
             try:
                 tag = also_score_name(key, value)
                 self.scores[tag], _ = score_frames(
                     runner, self.dataloader, self.evaluator_cfg, tag, self.no_pose_sources
                 )
             finally:
-                head.test_cfg[key] = kept
+                test_cfg[key] = kept
 
 
 def also_score_name(key: str, value: Any) -> str:

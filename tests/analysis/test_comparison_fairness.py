@@ -183,3 +183,20 @@ def test_synthetic_benchmark_refuses_trainings_with_other_draws() -> None:
         check_same_draws({'smoke': first, 'mogde-smoke': flipped})
     with pytest.raises(RuntimeError, match='2 recorded iterations != 1'):
         check_same_draws({'smoke': first, 'mogde-smoke': first[:1]})
+
+
+def test_overfit_run_also_scores_under_a_head_setting(tmp_path: Path) -> None:
+    """One SMOKE iteration scored again with ``topK=5`` (a key of SMOKE's test_cfg): a second
+    AFTER stage with the same figures, at most 5 detections on the one frame; an unknown key
+    stops the run before its first iteration."""
+    data = make_data_root(['000038'], EMBEDDED, tmp_path / 'data')
+    cfg = build_config(MINI_BASE, data, tmp_path / '0_run', 1, (128, 64), None, 0)
+    run, _ = run_config('smoke', MINI_BASE, cfg, 0, also_score=(('topK', 5),))
+    (tag,) = run['also_scored']
+    assert tag == 'after:topK=5'
+    assert set(run['also_scored'][tag]) == set(run['after'])
+    assert run['also_scored'][tag]['num_detections'] <= 5
+    bad = build_config(MINI_BASE, data, tmp_path / '1_run', 1, (128, 64), None, 0)
+    with pytest.raises(KeyError, match='also_score nope: not a test setting'):
+        run_config('smoke', MINI_BASE, bad, 0, also_score=(('nope', 1),))
+    assert not (tmp_path / '1_run' / 'epoch_1.pth').exists()
