@@ -61,8 +61,9 @@ def draw_differences(
         reference, record: per iteration, the `sample_draws` of each sample of the batch.
 
     Returns:
-        ``'iteration I, sample S: KEY <reference> != <record>'`` per difference (and a line per
-        batch whose size differs).
+        ``'iteration I, sample S: KEY <reference> != <record>'`` per difference, a line per
+        batch whose size differs, and ``'N recorded iterations != M'`` when the records'
+        lengths differ.
     """
     out = []
     for it, (ref_batch, batch) in enumerate(zip(reference, record)):
@@ -75,6 +76,8 @@ def draw_differences(
                     out.append(
                         f'iteration {it}, sample {s}: {key} {ref.get(key)!r} != {got.get(key)!r}'
                     )
+    if len(reference) != len(record):
+        out.append(f'{len(reference)} recorded iterations != {len(record)}')
     return out
 
 
@@ -129,8 +132,6 @@ class DrawRecordHook(Hook):
             return
         self._checked = True
         why = draw_differences(self.reference, self.record)
-        if len(self.reference) != len(self.record):
-            why.append(f'{len(self.reference)} recorded iterations != {len(self.record)}')
         if why:
             raise RuntimeError(
                 f'{self.name} does not train on the samples and draws of the first run of the '

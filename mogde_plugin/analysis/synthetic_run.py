@@ -467,8 +467,6 @@ def check_same_draws(draws: dict[str, Optional[list]]) -> None:
     for name, record in recorded[1:]:
         first, ref = recorded[0]
         why = draw_differences(ref, record)
-        if len(ref) != len(record):
-            why.append(f'{len(ref)} recorded iterations != {len(record)}')
         if why:
             raise RuntimeError(
                 f'{name} did not train on the samples and draws of {first}: ' + '; '.join(why[:3])
